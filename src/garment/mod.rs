@@ -1,0 +1,6 @@
+//! Garment types, their feature curves, and the canonical garment templates made from the body model.
+//! A template is an open triangle mesh whose boundary loops are exactly its declared curves.
+
+pub mod types;
+
+pub use types::{CurveName, GarmentType};

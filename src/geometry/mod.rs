@@ -1,0 +1,6 @@
+//! Triangle meshes and the geometric algorithms the pipeline shares.
+//! One algorithm a file; everything works on plain `[f32; 3]` points.
+
+pub mod mesh;
+
+pub use mesh::{Mesh, MeshError};

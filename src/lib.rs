@@ -1,0 +1,12 @@
+//! recmv: dynamic 3D garments with open boundaries from a monocular video (REC-MV, CVPR 2023) on CPUs.
+//! Layers, lowest first: data model and math, then render/export/metrics, then the pipeline, then the service.
+
+pub mod body;
+pub mod camera;
+pub mod capture;
+pub mod export;
+pub mod garment;
+pub mod geometry;
+pub mod npy;
+pub mod recon;
+pub mod render;
