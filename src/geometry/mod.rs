@@ -2,5 +2,7 @@
 //! One algorithm a file; everything works on plain `[f32; 3]` points.
 
 pub mod mesh;
+pub mod nearest;
 
 pub use mesh::{Mesh, MeshError};
+pub use nearest::PointGrid;
