@@ -4,3 +4,9 @@
 pub mod types;
 
 pub use types::{CurveName, GarmentType};
+pub mod template;
+
+pub use template::{Template, TemplateError, make_template};
+
+#[cfg(test)]
+mod tests;

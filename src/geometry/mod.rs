@@ -1,6 +1,7 @@
 //! Triangle meshes and the geometric algorithms the pipeline shares.
 //! One algorithm a file; everything works on plain `[f32; 3]` points.
 
+pub mod clip;
 pub mod mesh;
 pub mod nearest;
 
