@@ -93,10 +93,11 @@ pub enum Occluders<'a> {
 
 /// Visibility of every vertex of a mesh given in screen space.
 ///
-/// With `Occluders::Own` the occluding depth is not read from a pixel centre but taken from the plane of
-/// the face drawn at the vertex's nearest pixel, evaluated at the vertex's own sub-pixel position: a
-/// vertex on the visible surface then meets its own depth (exactly when that face is incident to it),
-/// however steep the surface. Vertices at z <= near, non-finite or outside the image are not visible.
+/// With `Occluders::Own` a vertex is visible when the face drawn at its nearest pixel is one of its own;
+/// otherwise the occluding depth is that face's plane evaluated at the vertex's sub-pixel position rather
+/// than the pixel-centre depth, so steep surfaces need only a tolerance for the surface's sag between
+/// neighbouring faces, not for its slope. Vertices at z <= near, non-finite or outside the image are not
+/// visible.
 pub fn mesh_vertices_visible(
     screen: &[[f32; 3]],
     faces: &[[u32; 3]],
@@ -109,7 +110,8 @@ pub fn mesh_vertices_visible(
             let raster = rasterize(screen, faces, width, height, options)?;
             Ok(screen
                 .iter()
-                .map(|&[u, v, z]| {
+                .enumerate()
+                .map(|(k, &[u, v, z])| {
                     if !(z > options.near) || !in_frame(&raster, u, v) {
                         return false;
                     }
@@ -120,6 +122,9 @@ pub fn mesh_vertices_visible(
                         return true;
                     }
                     let tri = faces[raster.face[i] as usize];
+                    if tri.contains(&(k as u32)) {
+                        return true;
+                    }
                     let d = plane_depth(tri.map(|k| screen[k as usize]), u, v).unwrap_or(raster.depth[i]);
                     d >= z - tolerance
                 })
