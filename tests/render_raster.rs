@@ -7,18 +7,28 @@ const F: f64 = 500.0;
 const C: f64 = 128.0;
 
 fn project(p: [f64; 3]) -> [f32; 3] {
-    [(F * p[0] / p[2] + C) as f32, (F * p[1] / p[2] + C) as f32, p[2] as f32]
+    [
+        (F * p[0] / p[2] + C) as f32,
+        (F * p[1] / p[2] + C) as f32,
+        p[2] as f32,
+    ]
 }
 
 fn seq() -> RasterOptions {
-    RasterOptions { parallel: false, ..Default::default() }
+    RasterOptions {
+        parallel: false,
+        ..Default::default()
+    }
 }
 
 /// Deterministic pseudo-random numbers in [0, 1).
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
 }
@@ -46,8 +56,13 @@ fn single_triangle_matches_point_in_triangle_and_area() {
         for y in 0..256 {
             for x in 0..256 {
                 let p = [x as f64, y as f64];
-                let near_edge = (0..3).any(|i| dist_to_segment(tri2[i], tri2[(i + 1) % 3], p) < 0.5f64.sqrt());
-                let e = [edge(tri2[0], tri2[1], p), edge(tri2[1], tri2[2], p), edge(tri2[2], tri2[0], p)];
+                let near_edge =
+                    (0..3).any(|i| dist_to_segment(tri2[i], tri2[(i + 1) % 3], p) < 0.5f64.sqrt());
+                let e = [
+                    edge(tri2[0], tri2[1], p),
+                    edge(tri2[1], tri2[2], p),
+                    edge(tri2[2], tri2[0], p),
+                ];
                 let inside = e.iter().all(|&v| v > 0.0) || e.iter().all(|&v| v < 0.0);
                 if near_edge {
                     edge_pixels += 1;
@@ -61,9 +76,15 @@ fn single_triangle_matches_point_in_triangle_and_area() {
         }
         let count = r.covered_count() as f64;
         assert_eq!(mismatched_far_from_edges, 0);
-        assert!((count - area).abs() <= edge_pixels as f64, "count {count} area {area} edge {edge_pixels}");
+        assert!(
+            (count - area).abs() <= edge_pixels as f64,
+            "count {count} area {area} edge {edge_pixels}"
+        );
         // The bound is loose; the real error is a small fraction of the perimeter.
-        assert!((count - area).abs() < 0.05 * edge_pixels as f64, "count {count} area {area}");
+        assert!(
+            (count - area).abs() < 0.05 * edge_pixels as f64,
+            "count {count} area {area}"
+        );
     }
 }
 
@@ -88,7 +109,11 @@ fn jittered_grid(x0: f64, y0: f64, cell: f64, n: usize, seed: u64) -> (Vec<[f32;
     for j in 0..n {
         for i in 0..n {
             let (a, b, c, d) = (id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
-            let pair = if rng.next() < 0.5 { [[a, b, c], [a, c, d]] } else { [[a, b, d], [b, c, d]] };
+            let pair = if rng.next() < 0.5 {
+                [[a, b, c], [a, c, d]]
+            } else {
+                [[a, b, d], [b, c, d]]
+            };
             for mut t in pair {
                 if rng.next() < 0.5 {
                     t.swap(1, 2);
@@ -119,7 +144,8 @@ fn shared_edges_cover_every_pixel_exactly_once() {
         // The square's own outline follows the same rule: top and left edges in, bottom and right out.
         for y in 0..h {
             for x in 0..w {
-                let inside = (x as f64) >= x0 && (x as f64) < x0 + side && (y as f64) >= y0 && (y as f64) < y0 + side;
+                let inside =
+                    (x as f64) >= x0 && (x as f64) < x0 + side && (y as f64) >= y0 && (y as f64) < y0 + side;
                 assert_eq!(hits[y * w + x], inside as u32, "pixel ({x}, {y}) seed {seed}");
             }
         }
@@ -137,7 +163,9 @@ fn fan_around_a_pixel_centre_covers_it_once() {
         let a = i as f64 / k as f64 * std::f64::consts::TAU;
         verts.push([(20.0 + 9.0 * a.cos()) as f32, (20.0 + 9.0 * a.sin()) as f32, 1.0]);
     }
-    let faces: Vec<[u32; 3]> = (0..k).map(|i| [0, 1 + i as u32, 1 + ((i + 1) % k) as u32]).collect();
+    let faces: Vec<[u32; 3]> = (0..k)
+        .map(|i| [0, 1 + i as u32, 1 + ((i + 1) % k) as u32])
+        .collect();
     let mut hits = vec![0u32; 40 * 40];
     for f in &faces {
         let r = rasterize(&verts, std::slice::from_ref(f), 40, 40, &seq()).unwrap();
@@ -159,7 +187,11 @@ fn perspective_correct_barycentrics_and_depth_on_a_tilted_plane() {
     let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
     let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let (e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]));
-    let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+    let n = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ];
     let positions: Vec<[f32; 3]> = p.iter().map(|q| q.map(|c| c as f32)).collect();
     let (mut worst_point, mut worst_depth, mut worst_affine) = (0.0f64, 0.0f64, 0.0f64);
     for y in 0..256i64 {
@@ -169,22 +201,33 @@ fn perspective_correct_barycentrics_and_depth_on_a_tilted_plane() {
             let t = dot(n, p[0]) / dot(n, d);
             let truth = [t * d[0], t * d[1], t * d[2]];
             let b = frag.bary.map(f64::from);
-            assert!(b.iter().all(|&c| (0.0..=1.0).contains(&c)) && (b.iter().sum::<f64>() - 1.0).abs() < 1e-5);
+            assert!(
+                b.iter().all(|&c| (0.0..=1.0).contains(&c)) && (b.iter().sum::<f64>() - 1.0).abs() < 1e-5
+            );
             let got: [f32; 3] = r.interpolate(&faces, &positions, x, y).unwrap();
             let err = sub(got.map(f64::from), truth);
             worst_point = worst_point.max(dot(err, err).sqrt() / dot(truth, truth).sqrt());
             worst_depth = worst_depth.max((frag.depth as f64 - truth[2]).abs() / truth[2]);
             // What screen-space (affine) interpolation would give: the test must be able to tell.
-            let s = verts.iter().map(|v| [v[0] as f64, v[1] as f64]).collect::<Vec<_>>();
+            let s = verts
+                .iter()
+                .map(|v| [v[0] as f64, v[1] as f64])
+                .collect::<Vec<_>>();
             let area = edge(s[0], s[1], s[2]);
-            let l = [edge(s[1], s[2], [x as f64, y as f64]) / area, edge(s[2], s[0], [x as f64, y as f64]) / area];
+            let l = [
+                edge(s[1], s[2], [x as f64, y as f64]) / area,
+                edge(s[2], s[0], [x as f64, y as f64]) / area,
+            ];
             let affine_z = l[0] * p[0][2] + l[1] * p[1][2] + (1.0 - l[0] - l[1]) * p[2][2];
             worst_affine = worst_affine.max((affine_z - truth[2]).abs() / truth[2]);
         }
     }
     assert!(worst_point < 1e-4, "point error {worst_point}");
     assert!(worst_depth < 1e-4, "depth error {worst_depth}");
-    assert!(worst_affine > 1e-2, "affine error {worst_affine}: the plane is not tilted enough to test");
+    assert!(
+        worst_affine > 1e-2,
+        "affine error {worst_affine}: the plane is not tilted enough to test"
+    );
 }
 
 #[test]
@@ -197,13 +240,21 @@ fn nearer_triangle_wins_in_any_order_and_interpenetration_follows_depth() {
     let depth_of = |t: &[[f64; 3]; 3], x: f64, y: f64| {
         let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
         let (e1, e2) = (sub(t[1], t[0]), sub(t[2], t[0]));
-        let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+        let n = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
         let d = [(x - C) / F, (y + 0.5 - C) / F, 1.0];
-        let t0 = (n[0] * t[0][0] + n[1] * t[0][1] + n[2] * t[0][2]) / (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]);
+        let t0 =
+            (n[0] * t[0][0] + n[1] * t[0][1] + n[2] * t[0][2]) / (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]);
         t0 * d[2]
     };
     let orders: [Vec<[u32; 3]>; 2] = [vec![[0, 1, 2], [3, 4, 5]], vec![[3, 4, 5], [0, 1, 2]]];
-    let rasters: Vec<_> = orders.iter().map(|f| rasterize(&verts, f, 256, 256, &seq()).unwrap()).collect();
+    let rasters: Vec<_> = orders
+        .iter()
+        .map(|f| rasterize(&verts, f, 256, 256, &seq()).unwrap())
+        .collect();
     let (mut wins_a, mut wins_b) = (0, 0);
     for y in 0..256i64 {
         for x in 0..256i64 {
@@ -227,18 +278,28 @@ fn nearer_triangle_wins_in_any_order_and_interpenetration_follows_depth() {
 fn several_meshes_share_one_z_buffer() {
     // A body quad at z = 3 and a smaller garment quad in front of it at z = 2.
     let quad = |x0: f32, y0: f32, x1: f32, y1: f32, z: f32| {
-        (vec![[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], vec![[0u32, 1, 2], [0, 2, 3]])
+        (
+            vec![[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]],
+            vec![[0u32, 1, 2], [0, 2, 3]],
+        )
     };
     let (bv, bf) = quad(10.0, 10.0, 50.0, 50.0, 3.0);
     let (gv, gf) = quad(20.0, 20.0, 30.0, 60.0, 2.0);
     for order in [[0usize, 1], [1, 0]] {
-        let meshes = [(&bv[..], &bf[..]), (&gv[..], &gf[..])];
+        // Vec references work as mesh views as they are.
+        let meshes = [(&bv, &bf), (&gv, &gf)];
         let list = [meshes[order[0]], meshes[order[1]]];
         let r = rasterize_many(&list, 64, 64, &seq()).unwrap();
         let garment = order.iter().position(|&m| m == 1).unwrap() as u32;
         let body = 1 - garment;
-        assert_eq!(r.fragment(25, 25).map(|f| (f.mesh, f.depth)), Some((garment, 2.0)));
-        assert_eq!(r.fragment(25, 55).map(|f| (f.mesh, f.depth)), Some((garment, 2.0)));
+        assert_eq!(
+            r.fragment(25, 25).map(|f| (f.mesh, f.depth)),
+            Some((garment, 2.0))
+        );
+        assert_eq!(
+            r.fragment(25, 55).map(|f| (f.mesh, f.depth)),
+            Some((garment, 2.0))
+        );
         assert_eq!(r.fragment(40, 40).map(|f| (f.mesh, f.depth)), Some((body, 3.0)));
         assert_eq!(r.fragment(5, 5), None);
         let g = r.mesh_silhouette(garment).iter().filter(|&&c| c).count();
@@ -247,7 +308,10 @@ fn several_meshes_share_one_z_buffer() {
         assert_eq!(b, 40 * 40 - 10 * 30);
         // Attributes follow the mesh each pixel shows.
         let labels = [7.0f32; 4];
-        assert_eq!(r.interpolate_all(garment, &gf, &labels).iter().flatten().count(), g);
+        assert_eq!(
+            r.interpolate_all(garment, &gf, &labels).iter().flatten().count(),
+            g
+        );
     }
 }
 
@@ -291,11 +355,19 @@ fn sphere_silhouette_matches_the_analytic_disc() {
     assert_eq!(img.dimensions(), (256, 256));
     assert_eq!(img.get_pixel(128, 128).0, [255]);
     assert_eq!(img.get_pixel(2, 2).0, [0]);
-    assert_eq!(img.pixels().filter(|p| p.0[0] == 255).count(), raster.covered_count());
+    assert_eq!(
+        img.pixels().filter(|p| p.0[0] == 255).count(),
+        raster.covered_count()
+    );
     // The near cap is what shows: depth at the centre is d - r, and we see the outside of the sphere.
     let centre = raster.fragment(128, 128).unwrap();
     assert!((centre.depth as f64 - (d - r)).abs() < 1e-3, "{}", centre.depth);
-    let fronts = raster.front.iter().zip(raster.silhouette()).filter(|(f, c)| **f && *c).count();
+    let fronts = raster
+        .front
+        .iter()
+        .zip(raster.silhouette())
+        .filter(|(f, c)| **f && *c)
+        .count();
     assert_eq!(fronts, raster.covered_count());
 }
 
@@ -311,7 +383,10 @@ fn empty_pixels_are_marked_and_bands_match_one_thread() {
     for i in 0..one.face.len() {
         if one.face[i] == u32::MAX {
             empty += 1;
-            assert_eq!((one.mesh[i], one.depth[i], one.bary[i]), (u32::MAX, f32::INFINITY, [0.0; 3]));
+            assert_eq!(
+                (one.mesh[i], one.depth[i], one.bary[i]),
+                (u32::MAX, f32::INFINITY, [0.0; 3])
+            );
         } else {
             assert!(one.depth[i].is_finite() && one.mesh[i] == 0);
         }

@@ -10,12 +10,21 @@ const F: f64 = 400.0;
 const C: f64 = 100.0;
 
 fn project(p: [f64; 3]) -> [f32; 3] {
-    [(F * p[0] / p[2] + C) as f32, (F * p[1] / p[2] + C) as f32, p[2] as f32]
+    [
+        (F * p[0] / p[2] + C) as f32,
+        (F * p[1] / p[2] + C) as f32,
+        p[2] as f32,
+    ]
 }
 
 fn wall() -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
     (
-        vec![[50.0, 50.0, 2.0], [150.0, 50.0, 2.0], [150.0, 150.0, 2.0], [50.0, 150.0, 2.0]],
+        vec![
+            [50.0, 50.0, 2.0],
+            [150.0, 50.0, 2.0],
+            [150.0, 150.0, 2.0],
+            [50.0, 150.0, 2.0],
+        ],
         vec![[0, 1, 2], [0, 2, 3]],
     )
 }
@@ -38,7 +47,12 @@ fn points_behind_a_wall_are_hidden_and_in_front_are_seen() {
     }
     assert!(!point_visible(&r, [60.0, 60.0, 2.5], 0.1));
     assert!(point_visible(&r, [60.0, 60.0, 2.5], 0.6));
-    let many = points_visible(&r, &[[100.0, 100.0, 3.0], [100.0, 100.0, 1.0]], 0.0, DepthSampling::Nearest);
+    let many = points_visible(
+        &r,
+        &[[100.0, 100.0, 3.0], [100.0, 100.0, 1.0]],
+        0.0,
+        DepthSampling::Nearest,
+    );
     assert_eq!(many, vec![false, true]);
 }
 
@@ -104,8 +118,17 @@ fn sphere_vertices_are_visible_exactly_where_they_face_the_camera() {
     let opts = RasterOptions::default();
     // The tolerance covers the sag of a non-incident neighbour face's plane, a few mm here; the far side
     // is at least 2 * 0.6 * 0.2 = 0.24 m behind.
-    let own = mesh_vertices_visible(&screen, &f, Occluders::Own { width: 200, height: 200, options: &opts }, 0.01)
-        .unwrap();
+    let own = mesh_vertices_visible(
+        &screen,
+        &f,
+        Occluders::Own {
+            width: 200,
+            height: 200,
+            options: &opts,
+        },
+        0.01,
+    )
+    .unwrap();
     let (mut checked, mut seen) = (0, 0);
     for (k, &p) in v.iter().enumerate() {
         let cos = facing(p, c);
@@ -117,7 +140,10 @@ fn sphere_vertices_are_visible_exactly_where_they_face_the_camera() {
             seen += own[k] as usize;
         }
     }
-    assert!(checked > 3000 && seen > 900 && checked - seen > 1500, "{checked} {seen}");
+    assert!(
+        checked > 3000 && seen > 900 && checked - seen > 1500,
+        "{checked} {seen}"
+    );
 
     // Against a raster of the same sphere, pixel-centre depths need a tolerance for the slope; with it,
     // bilinear sampling gives the same answer away from the rim.
@@ -125,7 +151,10 @@ fn sphere_vertices_are_visible_exactly_where_they_face_the_camera() {
     let sampled = mesh_vertices_visible(
         &screen,
         &f,
-        Occluders::Raster { raster: &raster, sampling: DepthSampling::Bilinear },
+        Occluders::Raster {
+            raster: &raster,
+            sampling: DepthSampling::Bilinear,
+        },
         0.02,
     )
     .unwrap();
@@ -155,12 +184,20 @@ fn garment_points_are_hidden_by_a_body_in_front() {
             [[a, a + 1, a + 12], [a, a + 12, a + 11]]
         })
         .collect();
-    let r = rasterize_many(&[(&body[..], &bf[..]), (&gv[..], &gf[..])], 200, 200, &RasterOptions::default())
-        .unwrap();
+    let r = rasterize_many(
+        &[(&body[..], &bf[..]), (&gv[..], &gf[..])],
+        200,
+        200,
+        &RasterOptions::default(),
+    )
+    .unwrap();
     let vis = mesh_vertices_visible(
         &gv,
         &gf,
-        Occluders::Raster { raster: &r, sampling: DepthSampling::Nearest },
+        Occluders::Raster {
+            raster: &r,
+            sampling: DepthSampling::Nearest,
+        },
         1e-3,
     )
     .unwrap();

@@ -26,7 +26,12 @@ pub enum RenderError {
     #[error("image size {width}x{height} is out of range (at most {MAX_SIDE} a side)")]
     Size { width: usize, height: usize },
     #[error("mesh {mesh}, face {face} refers to vertex {index}, but the mesh has {count} vertices")]
-    FaceIndex { mesh: usize, face: usize, index: u32, count: usize },
+    FaceIndex {
+        mesh: usize,
+        face: usize,
+        index: u32,
+        count: usize,
+    },
     #[error("{0} faces in total do not fit u32 face ids")]
     TooManyFaces(usize),
 }
@@ -43,11 +48,15 @@ pub struct RasterOptions {
 
 impl Default for RasterOptions {
     fn default() -> Self {
-        Self { near: 1e-3, parallel: true }
+        Self {
+            near: 1e-3,
+            parallel: true,
+        }
     }
 }
 
-/// One mesh as the rasterizer sees it: screen-space vertices `[u, v, z]` and triangles.
+/// One mesh as the rasterizer sees it: screen-space vertices `[u, v, z]` and triangles. `rasterize_many`
+/// takes anything that views as these slices, e.g. `(&Vec<_>, &Vec<_>)`.
 pub type MeshView<'a> = (&'a [[f32; 3]], &'a [[u32; 3]]);
 
 /// The z-buffer and what it saw, row-major (`y * width + x`).
@@ -151,7 +160,11 @@ impl Raster {
 
     /// Covered pixels as a 0/255 mask image.
     pub fn silhouette_image(&self) -> image::GrayImage {
-        let data = self.face.iter().map(|&f| if f != u32::MAX { 255 } else { 0 }).collect();
+        let data = self
+            .face
+            .iter()
+            .map(|&f| if f != u32::MAX { 255 } else { 0 })
+            .collect();
         image::GrayImage::from_raw(self.width as u32, self.height as u32, data)
             .expect("buffer length is width * height")
     }
@@ -171,19 +184,36 @@ impl Raster {
     /// `interpolate` for every pixel showing mesh `mesh`, `None` elsewhere.
     pub fn interpolate_all<T: Attribute>(&self, mesh: u32, faces: &[[u32; 3]], attr: &[T]) -> Vec<Option<T>> {
         (0..self.face.len())
-            .map(|i| if self.mesh[i] == mesh { self.interpolate_at(faces, attr, i) } else { None })
+            .map(|i| {
+                if self.mesh[i] == mesh {
+                    self.interpolate_at(faces, attr, i)
+                } else {
+                    None
+                }
+            })
             .collect()
     }
 
     fn interpolate_at<T: Attribute>(&self, faces: &[[u32; 3]], attr: &[T], i: usize) -> Option<T> {
         let tri = faces.get(*self.face.get(i)? as usize)?;
-        let v = [attr.get(tri[0] as usize)?, attr.get(tri[1] as usize)?, attr.get(tri[2] as usize)?];
+        let v = [
+            attr.get(tri[0] as usize)?,
+            attr.get(tri[1] as usize)?,
+            attr.get(tri[2] as usize)?,
+        ];
         Some(T::blend([*v[0], *v[1], *v[2]], self.bary[i]))
     }
 }
 
-/// Rasterize one mesh. See [`RasterOptions::near`] for what is skipped; degenerate (zero-area after
-/// snapping) and non-finite triangles are skipped too.
+/// Rasterize one mesh.
+///
+/// Vertices arrive already projected, `[u, v, z]` with u, v in pixels (pixel centres at integer
+/// coordinates, x right, y down, as OpenCV) and z the camera-space depth (> 0 in front). A pixel is covered
+/// when its centre is inside the triangle, decided exactly on a 1/256 px fixed-point grid with the top-left
+/// fill rule: no cracks and no double hits on shared edges. Both windings are drawn (`Raster::front` says
+/// which side was seen). Barycentrics and depth are perspective-correct (1/z is interpolated linearly in
+/// screen space). Skipped: triangles with a vertex at z <= `near` or non-finite, zero area after snapping,
+/// or a vertex beyond 2^20 px.
 pub fn rasterize(
     screen: &[[f32; 3]],
     faces: &[[u32; 3]],
@@ -196,12 +226,17 @@ pub fn rasterize(
 
 /// Rasterize several meshes into one z-buffer, so garments and body occlude each other; `Raster::mesh`
 /// tells which one each pixel shows. Ties in depth go to the mesh (and face) submitted first.
-pub fn rasterize_many(
-    meshes: &[MeshView<'_>],
+pub fn rasterize_many<V, F>(
+    meshes: &[(V, F)],
     width: usize,
     height: usize,
     options: &RasterOptions,
-) -> Result<Raster, RenderError> {
+) -> Result<Raster, RenderError>
+where
+    V: AsRef<[[f32; 3]]> + Sync,
+    F: AsRef<[[u32; 3]]> + Sync,
+{
+    let meshes: Vec<MeshView<'_>> = meshes.iter().map(|(v, f)| (v.as_ref(), f.as_ref())).collect();
     if width > MAX_SIDE || height > MAX_SIDE {
         return Err(RenderError::Size { width, height });
     }
@@ -210,7 +245,12 @@ pub fn rasterize_many(
     for (m, (verts, faces)) in meshes.iter().enumerate() {
         for (f, tri) in faces.iter().enumerate() {
             if let Some(&index) = tri.iter().find(|&&i| i as usize >= verts.len()) {
-                return Err(RenderError::FaceIndex { mesh: m, face: f, index, count: verts.len() });
+                return Err(RenderError::FaceIndex {
+                    mesh: m,
+                    face: f,
+                    index,
+                    count: verts.len(),
+                });
             }
         }
         offsets.push(total as u32);
@@ -262,7 +302,12 @@ pub fn rasterize_many(
     }
 
     let mut raster = Raster::empty(width, height);
-    let resolve_rows = |y: usize, face: &mut [u32], mesh: &mut [u32], bary: &mut [[f32; 3]], depth: &mut [f32], front: &mut [bool]| {
+    let resolve_rows = |y: usize,
+                        face: &mut [u32],
+                        mesh: &mut [u32],
+                        bary: &mut [[f32; 3]],
+                        depth: &mut [f32],
+                        front: &mut [bool]| {
         for x in 0..width {
             let id = ids[y * width + x];
             if id == u32::MAX {
@@ -289,7 +334,8 @@ pub fn rasterize_many(
             .zip(raster.front.chunks_mut(width))
             .enumerate();
         if options.parallel && threads > 1 {
-            rows.par_bridge().for_each(|(y, ((((f, m), b), d), fr))| resolve_rows(y, f, m, b, d, fr));
+            rows.par_bridge()
+                .for_each(|(y, ((((f, m), b), d), fr))| resolve_rows(y, f, m, b, d, fr));
         } else {
             rows.for_each(|(y, ((((f, m), b), d), fr))| resolve_rows(y, f, m, b, d, fr));
         }
@@ -323,7 +369,11 @@ struct Setup {
 
 impl Setup {
     fn new(verts: &[[f32; 3]], tri: &[u32; 3], width: i32, height: i32, near: f32, id: u32) -> Option<Self> {
-        let v = [verts[tri[0] as usize], verts[tri[1] as usize], verts[tri[2] as usize]];
+        let v = [
+            verts[tri[0] as usize],
+            verts[tri[1] as usize],
+            verts[tri[2] as usize],
+        ];
         for p in &v {
             // Written so that NaN fails every test.
             let ok = p[2] > near && (p[0] as f64).abs() < GUARD && (p[1] as f64).abs() < GUARD;
@@ -378,11 +428,11 @@ impl Setup {
 
         // 1/z is linear in screen space; fit its plane on the snapped vertices so it matches the coverage.
         let q = p.map(|c| [c[0] as f64 / SUB, c[1] as f64 / SUB]);
-        let det = area2 as f64 / (SUB * SUB);
+        let inv_det = (SUB * SUB) / area2 as f64;
         let (du1, dv1, dw1) = (q[1][0] - q[0][0], q[1][1] - q[0][1], w[1] - w[0]);
         let (du2, dv2, dw2) = (q[2][0] - q[0][0], q[2][1] - q[0][1], w[2] - w[0]);
-        let gx = (dw1 * dv2 - dw2 * dv1) / det;
-        let gy = (du1 * dw2 - du2 * dw1) / det;
+        let gx = (dw1 * dv2 - dw2 * dv1) * inv_det;
+        let gy = (du1 * dw2 - du2 * dw1) * inv_det;
         let iz0 = w[0] + gx * (x0 as f64 - q[0][0]) + gy * (y0 as f64 - q[0][1]);
 
         Some(Self {
@@ -404,53 +454,76 @@ impl Setup {
     /// Depth-test the triangle's pixels in rows [row_lo, row_hi); the buffers start at row_lo.
     fn scan(&self, width: usize, row_lo: i32, row_hi: i32, inv_z: &mut [f32], ids: &mut [u32]) {
         let last = (self.x1 - self.x0) as i64;
-        for y in self.y0.max(row_lo)..=self.y1.min(row_hi - 1) {
-            let j = (y - self.y0) as i64;
-            let er = [self.e[0] + self.b[0] * j, self.e[1] + self.b[1] * j, self.e[2] + self.b[2] * j];
+        let (ya, yb) = (self.y0.max(row_lo), self.y1.min(row_hi - 1));
+        if ya > yb {
+            return;
+        }
+        let j0 = (ya - self.y0) as i64;
+        let mut er = [
+            self.e[0] + self.b[0] * j0,
+            self.e[1] + self.b[1] * j0,
+            self.e[2] + self.b[2] * j0,
+        ];
+        let narrow = last >= SPAN_MIN_WIDTH as i64;
+        // Where each edge crosses the row, in pixels from x0 (-e / a), stepped per row in f64: the drift over
+        // a box's height is far below the pixel of slack the bounds get.
+        let mut cross = [0.0f64; 3];
+        let mut step = [0.0f64; 3];
+        if narrow {
+            for i in 0..3 {
+                cross[i] = -(er[i] as f64) * self.inv_a[i];
+                step[i] = -(self.b[i] as f64) * self.inv_a[i];
+            }
+        }
+        let mut base = (ya - row_lo) as usize * width + self.x0 as usize;
+        for y in ya..=yb {
             let (mut lo, mut hi) = (0i64, last);
-            if last >= SPAN_MIN_WIDTH as i64 {
-                let mut lof = 0.0f64;
-                let mut hif = last as f64;
+            if narrow {
+                let (mut lof, mut hif) = (0.0f64, last as f64);
                 for i in 0..3 {
                     if self.a[i] > 0 {
-                        lof = lof.max((-er[i]) as f64 * self.inv_a[i]);
+                        lof = lof.max(cross[i]);
                     } else if self.a[i] < 0 {
-                        hif = hif.min(er[i] as f64 * -self.inv_a[i]);
+                        hif = hif.min(cross[i]);
                     } else if er[i] < 0 {
-                        hif = -1.0;
+                        hif = -2.0;
                     }
+                    cross[i] += step[i];
                 }
-                if hif < lof - 1.0 {
-                    continue;
-                }
-                // floor() of the bounds is within one pixel of the exact answer either way; the per-pixel
-                // integer test below is what decides coverage.
-                lo = lof.floor().clamp(0.0, last as f64) as i64;
-                hi = (hif.floor() + 1.0).clamp(-1.0, last as f64) as i64;
-                if lo > hi {
-                    continue;
+                // Truncation instead of floor (a libm call without SSE4.1): lof >= 0 truncates to its floor,
+                // and a negative hif truncates upwards, which only widens the span. The per-pixel integer
+                // test below is what decides coverage.
+                lo = lof.min(last as f64) as i64;
+                hi = (hif.max(-2.0) as i64 + 1).min(last);
+            }
+            if lo <= hi {
+                let row = base..base + last as usize + 1;
+                let (zrow, irow) = (&mut inv_z[row.clone()], &mut ids[row]);
+                let (mut e0, mut e1, mut e2) = (
+                    er[0] + self.a[0] * lo,
+                    er[1] + self.a[1] * lo,
+                    er[2] + self.a[2] * lo,
+                );
+                // Evaluated per row, not stepped, so that a band starting mid-triangle gets the same bits.
+                let iz_row = self.iz0 + self.izy * (y - self.y0) as f32;
+                for k in lo..=hi {
+                    if (e0 | e1 | e2) >= 0 {
+                        let iz = iz_row + self.izx * k as f32;
+                        let ku = k as usize;
+                        if iz > zrow[ku] {
+                            zrow[ku] = iz;
+                            irow[ku] = self.id;
+                        }
+                    }
+                    e0 += self.a[0];
+                    e1 += self.a[1];
+                    e2 += self.a[2];
                 }
             }
-            let base = (y - row_lo) as usize * width + self.x0 as usize;
-            let zrow = &mut inv_z[base..base + last as usize + 1];
-            let irow = &mut ids[base..base + last as usize + 1];
-            let mut e0 = er[0] + self.a[0] * lo;
-            let mut e1 = er[1] + self.a[1] * lo;
-            let mut e2 = er[2] + self.a[2] * lo;
-            let iz_row = self.iz0 + self.izy * j as f32;
-            for k in lo..=hi {
-                if (e0 | e1 | e2) >= 0 {
-                    let iz = iz_row + self.izx * k as f32;
-                    let ku = k as usize;
-                    if iz > zrow[ku] {
-                        zrow[ku] = iz;
-                        irow[ku] = self.id;
-                    }
-                }
-                e0 += self.a[0];
-                e1 += self.a[1];
-                e2 += self.a[2];
+            for (e, b) in er.iter_mut().zip(self.b) {
+                *e += b;
             }
+            base += width;
         }
     }
 }
@@ -467,18 +540,28 @@ fn resolve(verts: &[[f32; 3]], tri: &[u32; 3], x: f64, y: f64) -> ([f32; 3], f32
         q = q.map(|c| c.map(|s| (s * SUB).round() / SUB));
         det = (q[1][0] - q[0][0]) * (q[2][1] - q[0][1]) - (q[2][0] - q[0][0]) * (q[1][1] - q[0][1]);
     }
-    let (du1, dv1, du2, dv2) = (q[1][0] - q[0][0], q[1][1] - q[0][1], q[2][0] - q[0][0], q[2][1] - q[0][1]);
+    let (du1, dv1, du2, dv2) = (
+        q[1][0] - q[0][0],
+        q[1][1] - q[0][1],
+        q[2][0] - q[0][0],
+        q[2][1] - q[0][1],
+    );
     let (px, py) = (x - q[0][0], y - q[0][1]);
-    let l1 = ((px * dv2 - py * du2) / det).max(0.0);
-    let l2 = ((du1 * py - dv1 * px) / det).max(0.0);
+    let inv_det = 1.0 / det;
+    let l1 = ((px * dv2 - py * du2) * inv_det).max(0.0);
+    let l2 = ((du1 * py - dv1 * px) * inv_det).max(0.0);
     let l0 = (1.0 - l1 - l2).max(0.0);
     // Screen-space weights become surface weights through 1/z: w_i = l_i / z_i, depth = 1 / sum w_i.
     let w = [l0 / v[0][2], l1 / v[1][2], l2 / v[2][2]];
-    let sum = w[0] + w[1] + w[2];
-    let bary = [(w[0] / sum) as f32, (w[1] / sum) as f32, (w[2] / sum) as f32];
+    let inv_sum = 1.0 / (w[0] + w[1] + w[2]);
+    let bary = [
+        (w[0] * inv_sum) as f32,
+        (w[1] * inv_sum) as f32,
+        (w[2] * inv_sum) as f32,
+    ];
     let norm = l0 + l1 + l2;
     // Depth from the clamped screen weights, renormalised so that they sum to one.
-    let depth = (norm / sum) as f32;
+    let depth = (norm * inv_sum) as f32;
     (bary, depth, det < 0.0)
 }
 
@@ -492,7 +575,10 @@ mod tests {
         let v = [[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [2.0, 4.0, 1.0], [4.0, 0.0, 1.0]];
         let left = [[0u32, 1, 2]];
         let right = [[1u32, 3, 2]];
-        let opts = RasterOptions { parallel: false, ..Default::default() };
+        let opts = RasterOptions {
+            parallel: false,
+            ..Default::default()
+        };
         let l = rasterize(&v, &left, 6, 6, &opts).unwrap();
         let r = rasterize(&v, &right, 6, 6, &opts).unwrap();
         // y = 4 is the bottom vertex, on a right edge of both triangles: it belongs to neither.
@@ -520,7 +606,15 @@ mod tests {
     fn out_of_range_index_is_an_error() {
         let v = [[0.0, 0.0, 1.0]; 3];
         let err = rasterize(&v, &[[0, 1, 3]], 4, 4, &RasterOptions::default()).unwrap_err();
-        assert_eq!(err, RenderError::FaceIndex { mesh: 0, face: 0, index: 3, count: 3 });
+        assert_eq!(
+            err,
+            RenderError::FaceIndex {
+                mesh: 0,
+                face: 0,
+                index: 3,
+                count: 3
+            }
+        );
         assert!(matches!(
             rasterize(&v, &[], MAX_SIDE + 1, 4, &RasterOptions::default()),
             Err(RenderError::Size { .. })

@@ -63,7 +63,7 @@ pub fn point_visible(raster: &Raster, point: [f32; 3], tolerance: f32) -> bool {
 /// `point_visible` with a choice of depth sampling.
 pub fn point_visible_with(raster: &Raster, point: [f32; 3], tolerance: f32, sampling: DepthSampling) -> bool {
     let [u, v, z] = point;
-    if !(z > 0.0) || !in_frame(raster, u, v) {
+    if z.is_nan() || z <= 0.0 || !in_frame(raster, u, v) {
         return false;
     }
     match sample_depth(raster, u, v, sampling) {
@@ -79,16 +79,26 @@ pub fn points_visible(
     tolerance: f32,
     sampling: DepthSampling,
 ) -> Vec<bool> {
-    points.iter().map(|&p| point_visible_with(raster, p, tolerance, sampling)).collect()
+    points
+        .iter()
+        .map(|&p| point_visible_with(raster, p, tolerance, sampling))
+        .collect()
 }
 
 /// What the vertices of a mesh are tested against.
 #[derive(Debug, Clone, Copy)]
 pub enum Occluders<'a> {
     /// The mesh alone (self-occlusion), rasterized here.
-    Own { width: usize, height: usize, options: &'a RasterOptions },
+    Own {
+        width: usize,
+        height: usize,
+        options: &'a RasterOptions,
+    },
     /// A raster made elsewhere, e.g. garments and body together from `rasterize_many`.
-    Raster { raster: &'a Raster, sampling: DepthSampling },
+    Raster {
+        raster: &'a Raster,
+        sampling: DepthSampling,
+    },
 }
 
 /// Visibility of every vertex of a mesh given in screen space.
@@ -106,13 +116,17 @@ pub fn mesh_vertices_visible(
 ) -> Result<Vec<bool>, RenderError> {
     match occluders {
         Occluders::Raster { raster, sampling } => Ok(points_visible(raster, screen, tolerance, sampling)),
-        Occluders::Own { width, height, options } => {
+        Occluders::Own {
+            width,
+            height,
+            options,
+        } => {
             let raster = rasterize(screen, faces, width, height, options)?;
             Ok(screen
                 .iter()
                 .enumerate()
                 .map(|(k, &[u, v, z])| {
-                    if !(z > options.near) || !in_frame(&raster, u, v) {
+                    if z.is_nan() || z <= options.near || !in_frame(&raster, u, v) {
                         return false;
                     }
                     let Some(i) = raster.index(u.round() as i64, v.round() as i64) else {
@@ -136,7 +150,12 @@ pub fn mesh_vertices_visible(
 /// Depth of a triangle's plane at screen position (u, v): 1/z is affine in screen space.
 fn plane_depth(v: [[f32; 3]; 3], u: f32, w: f32) -> Option<f32> {
     let v = v.map(|p| p.map(f64::from));
-    let (du1, dv1, du2, dv2) = (v[1][0] - v[0][0], v[1][1] - v[0][1], v[2][0] - v[0][0], v[2][1] - v[0][1]);
+    let (du1, dv1, du2, dv2) = (
+        v[1][0] - v[0][0],
+        v[1][1] - v[0][1],
+        v[2][0] - v[0][0],
+        v[2][1] - v[0][1],
+    );
     let det = du1 * dv2 - du2 * dv1;
     if det == 0.0 {
         return None;
