@@ -1,2 +1,13 @@
 //! Software rasterizer: triangle meshes into a z-buffer with face ids and barycentrics.
 //! Shared by visibility tests, synthetic captures, metrics and the differentiable renderer.
+
+mod raster;
+mod visibility;
+
+pub use raster::{
+    Attribute, Fragment, MAX_SIDE, MeshView, Raster, RasterOptions, RenderError, rasterize, rasterize_many,
+};
+pub use visibility::{
+    DepthSampling, Occluders, mesh_vertices_visible, point_visible, point_visible_with, points_visible,
+    sample_depth,
+};
