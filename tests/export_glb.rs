@@ -40,8 +40,16 @@ fn normals_follow_each_frame_and_are_unit_length() {
         for (k, normals) in garment.normals.iter().enumerate() {
             let want = vertex_normals(&track.frames[k], &track.faces);
             for (v, (n, w)) in normals.iter().zip(&want).enumerate() {
-                assert!((norm(*n) - 1.0).abs() < 1e-4, "{} frame {k} vertex {v}", track.name);
-                assert!(dot(*n, *w) > 0.9999, "{} frame {k} vertex {v}: {n:?} vs {w:?}", track.name);
+                assert!(
+                    (norm(*n) - 1.0).abs() < 1e-4,
+                    "{} frame {k} vertex {v}",
+                    track.name
+                );
+                assert!(
+                    dot(*n, *w) > 0.9999,
+                    "{} frame {k} vertex {v}: {n:?} vs {w:?}",
+                    track.name
+                );
             }
         }
     }
@@ -55,7 +63,11 @@ fn sphere_normals_point_outwards_in_every_frame() {
     let frames: Vec<Vec<[f32; 3]>> = centres
         .iter()
         .zip(radii)
-        .map(|(c, r)| unit.iter().map(|p| [c[0] + r * p[0], c[1] + r * p[1], c[2] + r * p[2]]).collect())
+        .map(|(c, r)| {
+            unit.iter()
+                .map(|p| [c[0] + r * p[0], c[1] + r * p[1], c[2] + r * p[2]])
+                .collect()
+        })
         .collect();
     let seq = Sequence {
         fps: 25.0,
@@ -72,8 +84,15 @@ fn sphere_normals_point_outwards_in_every_frame() {
     for (k, (positions, normals)) in garment.frames.iter().zip(&garment.normals).enumerate() {
         for (v, (p, n)) in positions.iter().zip(normals).enumerate() {
             let outward = normalize(sub(*p, centres[k]));
-            assert!((norm(*n) - 1.0).abs() < 1e-4, "frame {k} vertex {v}: |n| = {}", norm(*n));
-            assert!(dot(*n, outward) > 0.98, "frame {k} vertex {v}: {n:?} vs outward {outward:?}");
+            assert!(
+                (norm(*n) - 1.0).abs() < 1e-4,
+                "frame {k} vertex {v}: |n| = {}",
+                norm(*n)
+            );
+            assert!(
+                dot(*n, outward) > 0.98,
+                "frame {k} vertex {v}: {n:?} vs outward {outward:?}"
+            );
         }
     }
 }
@@ -89,7 +108,10 @@ fn nodes_and_extras_name_the_garment_types() {
     let upper = &decoded.garments[0].extras;
     assert_eq!(upper["garment_type"], "long_sleeve_upper");
     assert_eq!(upper["name"], "long_sleeve_upper");
-    assert_eq!(upper["curves"], serde_json::json!(["neck", "left_cuff", "right_cuff", "upper_bottom"]));
+    assert_eq!(
+        upper["curves"],
+        serde_json::json!(["neck", "left_cuff", "right_cuff", "upper_bottom"])
+    );
     let pants = &decoded.garments[1];
     assert_eq!(pants.extras["garment_type"], "long_pants");
     assert_eq!(pants.extras["name"], "pants");
@@ -104,7 +126,11 @@ fn rotate(q: [f32; 4], p: [f32; 3]) -> [f32; 3] {
     let uxp = recmv::geometry::mesh::cross(u, p);
     let t = [2.0 * uxp[0], 2.0 * uxp[1], 2.0 * uxp[2]];
     let uxt = recmv::geometry::mesh::cross(u, t);
-    [p[0] + w * t[0] + uxt[0], p[1] + w * t[1] + uxt[1], p[2] + w * t[2] + uxt[2]]
+    [
+        p[0] + w * t[0] + uxt[0],
+        p[1] + w * t[1] + uxt[1],
+        p[2] + w * t[2] + uxt[2],
+    ]
 }
 
 #[test]
@@ -160,7 +186,10 @@ fn a_one_frame_sequence_still_exports_and_decodes() {
 /// Writes the file that CI runs through the Khronos validator (`node scripts/validate-gltf.mjs`).
 #[test]
 fn writes_the_sample_for_the_validator() {
-    let target = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().to_path_buf();
+    let target = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf();
     let dir = target.join("test-artifacts");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("export_sample.glb");

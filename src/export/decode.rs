@@ -46,7 +46,10 @@ pub fn read_glb(bytes: &[u8]) -> Result<DecodedGlb, ExportError> {
         gltf::buffer::Source::Bin => Some(blob),
         gltf::buffer::Source::Uri(_) => None,
     };
-    let scene = gltf.default_scene().or_else(|| gltf.scenes().next()).ok_or_else(|| bad("no scene"))?;
+    let scene = gltf
+        .default_scene()
+        .or_else(|| gltf.scenes().next())
+        .ok_or_else(|| bad("no scene"))?;
     let animation = gltf.animations().next().ok_or_else(|| bad("no animation"))?;
 
     let mut garments = Vec::new();
@@ -63,39 +66,65 @@ pub fn read_glb(bytes: &[u8]) -> Result<DecodedGlb, ExportError> {
             return Err(bad(format!("node {name:?}: expected exactly one primitive")));
         };
         let reader = primitive.reader(buffers);
-        let base: Vec<[f32; 3]> =
-            reader.read_positions().ok_or_else(|| bad(format!("node {name:?}: no POSITION")))?.collect();
-        let base_normals: Vec<[f32; 3]> =
-            reader.read_normals().ok_or_else(|| bad(format!("node {name:?}: no NORMAL")))?.collect();
-        let flat: Vec<u32> =
-            reader.read_indices().ok_or_else(|| bad(format!("node {name:?}: no indices")))?.into_u32().collect();
-        if flat.len() % 3 != 0 {
+        let base: Vec<[f32; 3]> = reader
+            .read_positions()
+            .ok_or_else(|| bad(format!("node {name:?}: no POSITION")))?
+            .collect();
+        let base_normals: Vec<[f32; 3]> = reader
+            .read_normals()
+            .ok_or_else(|| bad(format!("node {name:?}: no NORMAL")))?
+            .collect();
+        let flat: Vec<u32> = reader
+            .read_indices()
+            .ok_or_else(|| bad(format!("node {name:?}: no indices")))?
+            .into_u32()
+            .collect();
+        if !flat.len().is_multiple_of(3) {
             return Err(bad(format!("node {name:?}: index count is not a multiple of 3")));
         }
         let faces = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let mut targets = Vec::new();
         for (positions, normals, _) in reader.read_morph_targets() {
-            let p: Vec<[f32; 3]> = positions.map(|it| it.collect()).unwrap_or_else(|| vec![[0.0; 3]; base.len()]);
-            let n: Vec<[f32; 3]> = normals.map(|it| it.collect()).unwrap_or_else(|| vec![[0.0; 3]; base.len()]);
+            let p: Vec<[f32; 3]> = positions
+                .map(|it| it.collect())
+                .unwrap_or_else(|| vec![[0.0; 3]; base.len()]);
+            let n: Vec<[f32; 3]> = normals
+                .map(|it| it.collect())
+                .unwrap_or_else(|| vec![[0.0; 3]; base.len()]);
             if p.len() != base.len() || n.len() != base.len() {
-                return Err(bad(format!("node {name:?}: a morph target's length differs from the base")));
+                return Err(bad(format!(
+                    "node {name:?}: a morph target's length differs from the base"
+                )));
             }
             targets.push((p, n));
         }
 
         let channel = animation
             .channels()
-            .find(|c| c.target().node().index() == node.index() && c.target().property() == Property::MorphTargetWeights)
+            .find(|c| {
+                c.target().node().index() == node.index()
+                    && c.target().property() == Property::MorphTargetWeights
+            })
             .ok_or_else(|| bad(format!("node {name:?}: no weights channel")))?;
         let channel_reader = channel.reader(buffers);
-        let times: Vec<f32> =
-            channel_reader.read_inputs().ok_or_else(|| bad(format!("node {name:?}: no sampler input")))?.collect();
+        let times: Vec<f32> = channel_reader
+            .read_inputs()
+            .ok_or_else(|| bad(format!("node {name:?}: no sampler input")))?
+            .collect();
         let weights: Vec<f32> = match channel_reader.read_outputs() {
             Some(ReadOutputs::MorphTargetWeights(MorphTargetWeights::F32(it))) => it.collect(),
-            _ => return Err(bad(format!("node {name:?}: weights are not f32 morph target weights"))),
+            _ => {
+                return Err(bad(format!(
+                    "node {name:?}: weights are not f32 morph target weights"
+                )));
+            }
         };
         if weights.len() != times.len() * targets.len() {
-            return Err(bad(format!("node {name:?}: {} weights for {} keyframes", weights.len(), times.len())));
+            return Err(bad(format!(
+                "node {name:?}: {} weights for {} keyframes",
+                weights.len(),
+                times.len()
+            )));
         }
 
         let mut frames = Vec::with_capacity(times.len());
@@ -125,7 +154,9 @@ pub fn read_glb(bytes: &[u8]) -> Result<DecodedGlb, ExportError> {
                 Some(raw) => serde_json::from_str(raw.get()).map_err(|e| bad(e.to_string()))?,
                 None => serde_json::Value::Null,
             },
-            identity_transform: translation == [0.0; 3] && rotation == [0.0, 0.0, 0.0, 1.0] && scale == [1.0; 3],
+            identity_transform: translation == [0.0; 3]
+                && rotation == [0.0, 0.0, 0.0, 1.0]
+                && scale == [1.0; 3],
             faces,
             times,
             interpolation: channel.sampler().interpolation(),

@@ -22,8 +22,9 @@ pub fn write_frames_zip(seq: &Sequence, out: impl Write + Seek) -> Result<(), Ex
         .compression_method(CompressionMethod::Deflated)
         .compression_level(Some(1));
     let mut zip = ZipWriter::new(out);
-    let entries: Vec<(usize, usize)> =
-        (0..seq.garments.len()).flat_map(|g| (0..seq.frame_count()).map(move |k| (g, k))).collect();
+    let entries: Vec<(usize, usize)> = (0..seq.garments.len())
+        .flat_map(|g| (0..seq.frame_count()).map(move |k| (g, k)))
+        .collect();
     // Batches keep only a few compressed entries per thread in memory.
     let batch = 4 * rayon::current_num_threads().max(1);
     for chunk in entries.chunks(batch) {

@@ -36,7 +36,10 @@ pub fn write_glb(seq: &Sequence, out: impl Write) -> Result<(), ExportError> {
 pub fn write_garment_glb(seq: &Sequence, garment: usize, out: impl Write) -> Result<(), ExportError> {
     seq.validate()?;
     if garment >= seq.garments.len() {
-        return Err(ExportError::NoSuchGarment { index: garment, count: seq.garments.len() });
+        return Err(ExportError::NoSuchGarment {
+            index: garment,
+            count: seq.garments.len(),
+        });
     }
     write_selection(seq, &[garment], out)
 }
@@ -81,12 +84,19 @@ fn f32s(values: &[f32]) -> Value {
 
 /// Garment `g`'s morph target `k`: position deltas against frame 0, which is the base.
 fn position_deltas(track: &GarmentTrack, k: usize) -> impl Iterator<Item = [f32; 3]> + '_ {
-    track.frames[k].iter().zip(&track.frames[0]).map(|(&p, &b)| sub(p, b))
+    track.frames[k]
+        .iter()
+        .zip(&track.frames[0])
+        .map(|(&p, &b)| sub(p, b))
 }
 
 fn node_name(track: &GarmentTrack) -> String {
     let ty = track.garment_type.as_str();
-    if track.name == ty { track.name.clone() } else { format!("{} ({ty})", track.name) }
+    if track.name == ty {
+        track.name.clone()
+    } else {
+        format!("{} ({ty})", track.name)
+    }
 }
 
 fn garment_extras(track: &GarmentTrack, frames: usize) -> Value {
@@ -188,7 +198,7 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
         "buffers": [{ "byteLength": plan.bin_len }],
     });
     let mut json_bytes = serde_json::to_vec(&root).map_err(|e| ExportError::Glb(e.to_string()))?;
-    while json_bytes.len() % 4 != 0 {
+    while !json_bytes.len().is_multiple_of(4) {
         json_bytes.push(b' ');
     }
     let total = 12 + 8 + json_bytes.len() as u64 + 8 + plan.bin_len;
@@ -210,7 +220,11 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
     for &g in selection {
         let track = &seq.garments[g];
         let mut buf = Vec::with_capacity(12 * track.faces.len().max(2 * track.canonical.len()));
-        track.faces.iter().flatten().for_each(|i| buf.extend_from_slice(&i.to_le_bytes()));
+        track
+            .faces
+            .iter()
+            .flatten()
+            .for_each(|i| buf.extend_from_slice(&i.to_le_bytes()));
         push_vec3s(&mut buf, track.frames[0].iter().copied());
         let base_normals = unit_normals(&track.frames[0], &track.faces);
         push_vec3s(&mut buf, base_normals.iter().copied());
@@ -242,7 +256,10 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
     }
     if written != plan.bin_len {
         // Unreachable unless the plan and the streaming above drift apart; a wrong file is worse than none.
-        return Err(ExportError::Glb(format!("wrote {written} bytes, planned {}", plan.bin_len)));
+        return Err(ExportError::Glb(format!(
+            "wrote {written} bytes, planned {}",
+            plan.bin_len
+        )));
     }
     out.flush()?;
     Ok(())
@@ -264,7 +281,10 @@ fn target_bytes(track: &GarmentTrack, k: usize, base_normals: &[[f32; 3]]) -> Ve
     let mut buf = Vec::with_capacity(24 * track.canonical.len());
     push_vec3s(&mut buf, position_deltas(track, k));
     let normals = unit_normals(&track.frames[k], &track.faces);
-    push_vec3s(&mut buf, normals.iter().zip(base_normals).map(|(&n, &b)| sub(n, b)));
+    push_vec3s(
+        &mut buf,
+        normals.iter().zip(base_normals).map(|(&n, &b)| sub(n, b)),
+    );
     buf
 }
 
@@ -283,7 +303,9 @@ mod tests {
 
     fn tiny() -> Sequence {
         let canonical = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
-        let frames = (0..3).map(|k| canonical.iter().map(|p| [p[0], p[1], k as f32]).collect()).collect();
+        let frames = (0..3)
+            .map(|k| canonical.iter().map(|p| [p[0], p[1], k as f32]).collect())
+            .collect();
         Sequence {
             fps: 10.0,
             garments: vec![GarmentTrack {
@@ -322,7 +344,9 @@ mod tests {
         assert_eq!(json["nodes"][1]["name"], "skirt");
         assert_eq!(json["meshes"][0]["extras"]["targetNames"][2], "frame_000002");
         // Target 2 moves every vertex by +2 in z: its bounds say so exactly.
-        let target = json["meshes"][0]["primitives"][0]["targets"][2]["POSITION"].as_u64().unwrap() as usize;
+        let target = json["meshes"][0]["primitives"][0]["targets"][2]["POSITION"]
+            .as_u64()
+            .unwrap() as usize;
         assert_eq!(json["accessors"][target]["min"], json!([0.0, 0.0, 2.0]));
         assert_eq!(json["accessors"][target]["max"], json!([0.0, 0.0, 2.0]));
     }

@@ -59,9 +59,16 @@ pub struct Sequence {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum At {
     /// The garment's topology (its faces).
-    Garment { garment: String },
-    Canonical { garment: String },
-    Frame { garment: String, frame: usize },
+    Garment {
+        garment: String,
+    },
+    Canonical {
+        garment: String,
+    },
+    Frame {
+        garment: String,
+        frame: usize,
+    },
     /// A bare mesh handed to [`write_obj`].
     Mesh,
 }
@@ -99,8 +106,15 @@ pub enum ExportError {
     NoGarments,
     #[error("garment {garment:?} has no frames; export needs at least one")]
     NoFrames { garment: String },
-    #[error("garment {garment:?} has {found} frames but garment {first:?} has {expected}; all share one timeline")]
-    FrameCount { garment: String, first: String, expected: usize, found: usize },
+    #[error(
+        "garment {garment:?} has {found} frames but garment {first:?} has {expected}; all share one timeline"
+    )]
+    FrameCount {
+        garment: String,
+        first: String,
+        expected: usize,
+        found: usize,
+    },
     #[error("fps must be finite and positive, got {fps}")]
     InvalidFps { fps: f32 },
     #[error("{frames} frames at {fps} fps do not give finite, strictly increasing f32 keyframe times")]
@@ -114,7 +128,12 @@ pub enum ExportError {
     #[error("{at} has {found} vertices, expected {expected} (the canonical count)")]
     VertexCount { at: At, expected: usize, found: usize },
     #[error("{at}: face {face} refers to vertex {index}, but there are {vertices} vertices")]
-    FaceIndex { at: At, face: usize, index: u32, vertices: usize },
+    FaceIndex {
+        at: At,
+        face: usize,
+        index: u32,
+        vertices: usize,
+    },
     #[error("{at}: vertex {vertex} has a non-finite coordinate")]
     NonFinite { at: At, vertex: usize },
     #[error("garment index {index} is out of range; the sequence has {count} garments")]
@@ -152,7 +171,9 @@ impl Sequence {
                 return Err(ExportError::DuplicateName { name: g.name.clone() });
             }
             if g.frames.is_empty() {
-                return Err(ExportError::NoFrames { garment: g.name.clone() });
+                return Err(ExportError::NoFrames {
+                    garment: g.name.clone(),
+                });
             }
             if g.frames.len() != first.frames.len() {
                 return Err(ExportError::FrameCount {
@@ -177,25 +198,40 @@ impl GarmentTrack {
         if self.canonical.is_empty() || self.faces.is_empty() {
             return Err(ExportError::EmptyMesh { garment: garment() });
         }
-        check_faces(&self.faces, self.canonical.len(), At::Garment { garment: garment() })?;
+        check_faces(
+            &self.faces,
+            self.canonical.len(),
+            At::Garment { garment: garment() },
+        )?;
         check_finite(&self.canonical, At::Canonical { garment: garment() })?;
         // Frames are independent; checking them in parallel matters for long sequences of large meshes.
-        self.frames.par_iter().enumerate().try_for_each(|(frame, positions)| {
-            let at = || At::Frame { garment: garment(), frame };
-            if positions.len() != self.canonical.len() {
-                return Err(ExportError::VertexCount {
-                    at: at(),
-                    expected: self.canonical.len(),
-                    found: positions.len(),
-                });
-            }
-            check_finite(positions, at())
-        })
+        self.frames
+            .par_iter()
+            .enumerate()
+            .try_for_each(|(frame, positions)| {
+                let at = || At::Frame {
+                    garment: garment(),
+                    frame,
+                };
+                if positions.len() != self.canonical.len() {
+                    return Err(ExportError::VertexCount {
+                        at: at(),
+                        expected: self.canonical.len(),
+                        found: positions.len(),
+                    });
+                }
+                check_finite(positions, at())
+            })
     }
 }
 
 fn check_name(name: &str) -> Result<(), ExportError> {
-    let bad = |reason| Err(ExportError::BadName { name: name.to_owned(), reason });
+    let bad = |reason| {
+        Err(ExportError::BadName {
+            name: name.to_owned(),
+            reason,
+        })
+    };
     if name.is_empty() {
         return bad("it is empty");
     }
@@ -205,7 +241,10 @@ fn check_name(name: &str) -> Result<(), ExportError> {
     if name.len() > 128 {
         return bad("it is longer than 128 bytes");
     }
-    if !name.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b)) {
+    if !name
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b))
+    {
         return bad("it names files, so only ASCII letters, digits, '_', '-' and '.' are allowed");
     }
     Ok(())
@@ -214,7 +253,12 @@ fn check_name(name: &str) -> Result<(), ExportError> {
 fn check_faces(faces: &[[u32; 3]], vertices: usize, at: At) -> Result<(), ExportError> {
     for (face, f) in faces.iter().enumerate() {
         if let Some(&index) = f.iter().find(|&&i| i as usize >= vertices) {
-            return Err(ExportError::FaceIndex { at, face, index, vertices });
+            return Err(ExportError::FaceIndex {
+                at,
+                face,
+                index,
+                vertices,
+            });
         }
     }
     Ok(())
@@ -231,7 +275,11 @@ fn check_finite(points: &[[f32; 3]], at: At) -> Result<(), ExportError> {
 fn keyframe_times(fps: f32, frames: usize) -> Result<Vec<f32>, ExportError> {
     let times: Vec<f32> = (0..frames).map(|k| k as f32 / fps).collect();
     let ok = times.iter().all(|t| t.is_finite()) && times.windows(2).all(|w| w[0] < w[1]);
-    if ok { Ok(times) } else { Err(ExportError::BadTimeline { fps, frames }) }
+    if ok {
+        Ok(times)
+    } else {
+        Err(ExportError::BadTimeline { fps, frames })
+    }
 }
 
 /// Used where a vertex has no area around it: facing the camera (-z in OpenCV axes) is a harmless guess,
@@ -244,7 +292,11 @@ fn unit_normals(positions: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<[f32; 3]> {
     for n in &mut normals {
         // Re-normalizing in f32 keeps the validator's unit-length check (tolerance 5e-4) far away.
         let len = mesh::norm(*n);
-        *n = if len.is_finite() && len > 0.5 { mesh::scale(*n, 1.0 / len) } else { FALLBACK_NORMAL };
+        *n = if len.is_finite() && len > 0.5 {
+            mesh::scale(*n, 1.0 / len)
+        } else {
+            FALLBACK_NORMAL
+        };
     }
     normals
 }
@@ -266,14 +318,20 @@ mod tests {
 
     #[test]
     fn valid_sequence_passes() {
-        let seq = Sequence { fps: 30.0, garments: vec![track("a", 3), track("b", 3)] };
+        let seq = Sequence {
+            fps: 30.0,
+            garments: vec![track("a", 3), track("b", 3)],
+        };
         seq.validate().unwrap();
         assert_eq!(seq.frame_count(), 3);
     }
 
     #[test]
     fn rejects_bad_fps_names_and_timelines() {
-        let mut seq = Sequence { fps: 0.0, garments: vec![track("a", 2)] };
+        let mut seq = Sequence {
+            fps: 0.0,
+            garments: vec![track("a", 2)],
+        };
         assert!(matches!(seq.validate(), Err(ExportError::InvalidFps { .. })));
         seq.fps = f32::NAN;
         assert!(matches!(seq.validate(), Err(ExportError::InvalidFps { .. })));
@@ -287,29 +345,59 @@ mod tests {
         assert!(matches!(seq.validate(), Err(ExportError::DuplicateName { .. })));
         seq.garments[1] = track("b", 3);
         let err = seq.validate().unwrap_err();
-        assert!(matches!(err, ExportError::FrameCount { expected: 2, found: 3, .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                ExportError::FrameCount {
+                    expected: 2,
+                    found: 3,
+                    ..
+                }
+            ),
+            "{err}"
+        );
         assert!(matches!(
-            Sequence { fps: 30.0, garments: vec![] }.validate(),
+            Sequence {
+                fps: 30.0,
+                garments: vec![]
+            }
+            .validate(),
             Err(ExportError::NoGarments)
         ));
         assert!(matches!(
-            Sequence { fps: 30.0, garments: vec![track("a", 0)] }.validate(),
+            Sequence {
+                fps: 30.0,
+                garments: vec![track("a", 0)]
+            }
+            .validate(),
             Err(ExportError::NoFrames { .. })
         ));
     }
 
     #[test]
     fn errors_name_garment_and_frame() {
-        let mut seq = Sequence { fps: 30.0, garments: vec![track("a", 4), track("pants", 4)] };
+        let mut seq = Sequence {
+            fps: 30.0,
+            garments: vec![track("a", 4), track("pants", 4)],
+        };
         seq.garments[1].frames[3][2][1] = f32::INFINITY;
         let err = seq.validate().unwrap_err();
         match &err {
             ExportError::NonFinite { at, vertex: 2 } => {
-                assert_eq!(at, &At::Frame { garment: "pants".into(), frame: 3 })
+                assert_eq!(
+                    at,
+                    &At::Frame {
+                        garment: "pants".into(),
+                        frame: 3
+                    }
+                )
             }
             other => panic!("unexpected {other:?}"),
         }
-        assert_eq!(err.to_string(), "garment \"pants\" frame 3: vertex 2 has a non-finite coordinate");
+        assert_eq!(
+            err.to_string(),
+            "garment \"pants\" frame 3: vertex 2 has a non-finite coordinate"
+        );
     }
 
     #[test]

@@ -21,7 +21,12 @@ pub(super) fn encode_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<u8> {
     let normals = unit_normals(vertices, faces);
     let mut text = Vec::with_capacity(40 * 2 * vertices.len() + 24 * faces.len() + 64);
     // Writing into a Vec cannot fail, so the results are safely ignored.
-    let _ = writeln!(text, "# recmv: {} vertices, {} faces", vertices.len(), faces.len());
+    let _ = writeln!(
+        text,
+        "# recmv: {} vertices, {} faces",
+        vertices.len(),
+        faces.len()
+    );
     for [x, y, z] in vertices {
         let _ = writeln!(text, "v {x} {y} {z}");
     }
@@ -42,7 +47,10 @@ pub fn read_obj(input: impl BufRead) -> Result<Mesh, ExportError> {
     let mut mesh = Mesh::default();
     for (i, line) in input.split(b'\n').enumerate() {
         let line_no = i + 1;
-        let err = |message: String| ExportError::ObjParse { line: line_no, message };
+        let err = |message: String| ExportError::ObjParse {
+            line: line_no,
+            message,
+        };
         let bytes = line?;
         let line = std::str::from_utf8(&bytes).map_err(|_| err("not valid UTF-8".into()))?;
         let mut tokens = line.split_whitespace();
@@ -50,7 +58,9 @@ pub fn read_obj(input: impl BufRead) -> Result<Mesh, ExportError> {
             Some("v") => {
                 let mut p = [0.0f32; 3];
                 for (c, slot) in p.iter_mut().enumerate() {
-                    let tok = tokens.next().ok_or_else(|| err(format!("'v' needs 3 coordinates, found {c}")))?;
+                    let tok = tokens
+                        .next()
+                        .ok_or_else(|| err(format!("'v' needs 3 coordinates, found {c}")))?;
                     *slot = tok.parse().map_err(|_| err(format!("{tok:?} is not a number")))?;
                     if !slot.is_finite() {
                         return Err(err(format!("coordinate {tok:?} is not finite")));
@@ -64,7 +74,10 @@ pub fn read_obj(input: impl BufRead) -> Result<Mesh, ExportError> {
                     .map(|tok| vertex_ref(tok, count).map_err(&err))
                     .collect::<Result<Vec<u32>, _>>()?;
                 if refs.len() < 3 {
-                    return Err(err(format!("'f' needs at least 3 vertices, found {}", refs.len())));
+                    return Err(err(format!(
+                        "'f' needs at least 3 vertices, found {}",
+                        refs.len()
+                    )));
                 }
                 for k in 1..refs.len() - 1 {
                     mesh.faces.push([refs[0], refs[k], refs[k + 1]]);
@@ -79,14 +92,18 @@ pub fn read_obj(input: impl BufRead) -> Result<Mesh, ExportError> {
 /// Resolves one `f` entry (`7`, `7/2`, `7//3`, `-1`) to a 0-based vertex index.
 fn vertex_ref(token: &str, count: usize) -> Result<u32, String> {
     let index = token.split('/').next().unwrap_or("");
-    let value: i64 = index.parse().map_err(|_| format!("{token:?} is not a vertex reference"))?;
+    let value: i64 = index
+        .parse()
+        .map_err(|_| format!("{token:?} is not a vertex reference"))?;
     let resolved = match value {
         0 => return Err("vertex index 0 is invalid; OBJ indices start at 1".into()),
         v if v > 0 => v - 1,
         v => count as i64 + v,
     };
     if resolved < 0 || resolved >= count as i64 || resolved > u32::MAX as i64 {
-        return Err(format!("vertex {value} is out of range: {count} vertices defined so far"));
+        return Err(format!(
+            "vertex {value} is out of range: {count} vertices defined so far"
+        ));
     }
     Ok(resolved as u32)
 }
@@ -98,7 +115,12 @@ mod tests {
     #[test]
     fn writes_normals_and_one_based_faces() {
         let mut out = Vec::new();
-        write_obj(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.5, 0.0]], &[[0, 1, 2]], &mut out).unwrap();
+        write_obj(
+            &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.5, 0.0]],
+            &[[0, 1, 2]],
+            &mut out,
+        )
+        .unwrap();
         let text = String::from_utf8(out).unwrap();
         let lines: Vec<&str> = text.lines().skip(1).collect();
         assert_eq!(lines[..3], ["v 0 0 0", "v 1 0 0", "v 0 1.5 0"]);
@@ -120,7 +142,11 @@ mod tests {
         let cases = [
             ("v 0 0 0\nv 1 x 0\n", 2, "\"x\" is not a number"),
             ("v 0 0\n", 1, "'v' needs 3 coordinates, found 2"),
-            ("v 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 4\n", 5, "vertex 4 is out of range: 3 vertices defined so far"),
+            (
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 4\n",
+                5,
+                "vertex 4 is out of range: 3 vertices defined so far",
+            ),
             ("v 0 0 0\nf 0 1 1\n", 2, "vertex index 0 is invalid"),
             ("v 0 0 0\nv 1 0 0\nf 1 2\n", 3, "at least 3 vertices"),
             ("v 0 nan 0\n", 1, "not finite"),
@@ -139,8 +165,27 @@ mod tests {
     #[test]
     fn write_obj_rejects_bad_meshes() {
         let err = write_obj(&[[0.0; 3], [1.0, 0.0, 0.0]], &[[0, 1, 2]], Vec::new()).unwrap_err();
-        assert!(matches!(err, ExportError::FaceIndex { at: At::Mesh, face: 0, index: 2, vertices: 2 }));
-        let err = write_obj(&[[0.0; 3], [f32::NAN, 0.0, 0.0], [0.0; 3]], &[[0, 1, 2]], Vec::new()).unwrap_err();
-        assert!(matches!(err, ExportError::NonFinite { at: At::Mesh, vertex: 1 }));
+        assert!(matches!(
+            err,
+            ExportError::FaceIndex {
+                at: At::Mesh,
+                face: 0,
+                index: 2,
+                vertices: 2
+            }
+        ));
+        let err = write_obj(
+            &[[0.0; 3], [f32::NAN, 0.0, 0.0], [0.0; 3]],
+            &[[0, 1, 2]],
+            Vec::new(),
+        )
+        .unwrap_err();
+        assert!(matches!(
+            err,
+            ExportError::NonFinite {
+                at: At::Mesh,
+                vertex: 1
+            }
+        ));
     }
 }

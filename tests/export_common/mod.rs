@@ -27,30 +27,57 @@ pub fn grid_faces(rows: usize, cols: usize, wrap: bool) -> Vec<[u32; 3]> {
 /// A wavy sheet facing the camera (normals towards -z), `n x n` vertices, 0.6 m wide, 2 m in front.
 pub fn wavy_grid(name: &str, garment_type: GarmentType, n: usize, frames: usize) -> GarmentTrack {
     let point = |i: usize, j: usize, k: usize| {
-        let (x, y) = (0.6 * j as f32 / (n - 1) as f32 - 0.3, 0.6 * i as f32 / (n - 1) as f32 + 0.1);
+        let (x, y) = (
+            0.6 * j as f32 / (n - 1) as f32 - 0.3,
+            0.6 * i as f32 / (n - 1) as f32 + 0.1,
+        );
         let phase = TAU * (x / 0.3 + y / 0.5 + k as f32 / 30.0);
         [x + 0.001 * k as f32, y, 2.0 + 0.02 * phase.sin()]
     };
     let canonical = (0..n * n).map(|v| point(v / n, v % n, 0)).collect();
-    let frames = (0..frames).map(|k| (0..n * n).map(|v| point(v / n, v % n, k)).collect()).collect();
-    GarmentTrack { name: name.into(), garment_type, faces: grid_faces(n, n, false), canonical, frames }
+    let frames = (0..frames)
+        .map(|k| (0..n * n).map(|v| point(v / n, v % n, k)).collect())
+        .collect();
+    GarmentTrack {
+        name: name.into(),
+        garment_type,
+        faces: grid_faces(n, n, false),
+        canonical,
+        frames,
+    }
 }
 
 /// An open tube around the vertical (y, pointing down) axis, like a sleeveless torso: `rings x segments`
 /// vertices, radius 0.15 m breathing by 5 %, swaying sideways over the frames.
-pub fn tube(name: &str, garment_type: GarmentType, rings: usize, segments: usize, frames: usize) -> GarmentTrack {
+pub fn tube(
+    name: &str,
+    garment_type: GarmentType,
+    rings: usize,
+    segments: usize,
+    frames: usize,
+) -> GarmentTrack {
     let point = |i: usize, j: usize, k: usize| {
         let phi = TAU * j as f32 / segments as f32;
         let y = -0.2 + 0.6 * i as f32 / (rings - 1) as f32;
         let r = 0.15 * (1.0 + 0.05 * (TAU * (k as f32 / 12.0 + y)).sin());
-        [0.03 * (TAU * k as f32 / 20.0).sin() + r * phi.cos(), y, 2.5 + r * phi.sin()]
+        [
+            0.03 * (TAU * k as f32 / 20.0).sin() + r * phi.cos(),
+            y,
+            2.5 + r * phi.sin(),
+        ]
     };
     let count = rings * segments;
     let canonical = (0..count).map(|v| point(v / segments, v % segments, 0)).collect();
     let frames = (0..frames)
         .map(|k| (0..count).map(|v| point(v / segments, v % segments, k)).collect())
         .collect();
-    GarmentTrack { name: name.into(), garment_type, faces: grid_faces(rings, segments, true), canonical, frames }
+    GarmentTrack {
+        name: name.into(),
+        garment_type,
+        faces: grid_faces(rings, segments, true),
+        canonical,
+        frames,
+    }
 }
 
 /// A closed UV sphere of unit radius at the origin, with single pole vertices.
@@ -94,5 +121,8 @@ pub fn sample_sequence(frames: usize, fps: f32) -> Sequence {
 
 pub fn max_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs())).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
+        .fold(0.0, f32::max)
 }
