@@ -7,7 +7,8 @@ use rayon::prelude::*;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, PreparedZipFile, ZipWriter};
 
-use super::{ExportError, Sequence, obj::encode_obj};
+use super::obj::{encode_obj_with_faces, face_lines};
+use super::{ExportError, Sequence};
 
 /// The archive entry of garment `garment` at frame `frame`, e.g. `long_pants_000012.obj`.
 pub fn frame_entry_name(garment: &str, frame: usize) -> String {
@@ -21,6 +22,7 @@ pub fn write_frames_zip(seq: &Sequence, out: impl Write + Seek) -> Result<(), Ex
     let options = SimpleFileOptions::default()
         .compression_method(CompressionMethod::Deflated)
         .compression_level(Some(1));
+    let face_text: Vec<Vec<u8>> = seq.garments.par_iter().map(|g| face_lines(&g.faces)).collect();
     let mut zip = ZipWriter::new(out);
     let entries: Vec<(usize, usize)> = (0..seq.garments.len())
         .flat_map(|g| (0..seq.frame_count()).map(move |k| (g, k)))
@@ -32,7 +34,7 @@ pub fn write_frames_zip(seq: &Sequence, out: impl Write + Seek) -> Result<(), Ex
             .par_iter()
             .map(|&(g, k)| {
                 let track = &seq.garments[g];
-                let text = encode_obj(&track.frames[k], &track.faces);
+                let text = encode_obj_with_faces(&track.frames[k], &track.faces, &face_text[g]);
                 PreparedZipFile::from_data(frame_entry_name(&track.name, k), options, &text)
             })
             .collect::<Result<_, _>>()?;

@@ -18,8 +18,24 @@ pub fn write_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]], mut out: impl Write)
 
 /// The OBJ text of an already validated mesh.
 pub(super) fn encode_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<u8> {
+    encode_obj_with_faces(vertices, faces, &face_lines(faces))
+}
+
+/// The `f` lines of `faces`; identical for every frame of a garment, so `meshes.zip` formats them once.
+pub(super) fn face_lines(faces: &[[u32; 3]]) -> Vec<u8> {
+    let mut text = Vec::with_capacity(32 * faces.len());
+    for f in faces {
+        let [a, b, c] = f.map(|i| i as u64 + 1);
+        // Writing into a Vec cannot fail.
+        let _ = writeln!(text, "f {a}//{a} {b}//{b} {c}//{c}");
+    }
+    text
+}
+
+/// Like [`encode_obj`], with the faces' lines from [`face_lines`] of the same `faces`.
+pub(super) fn encode_obj_with_faces(vertices: &[[f32; 3]], faces: &[[u32; 3]], face_text: &[u8]) -> Vec<u8> {
     let normals = unit_normals(vertices, faces);
-    let mut text = Vec::with_capacity(40 * 2 * vertices.len() + 24 * faces.len() + 64);
+    let mut text = Vec::with_capacity(80 * vertices.len() + face_text.len() + 64);
     // Writing into a Vec cannot fail, so the results are safely ignored.
     let _ = writeln!(
         text,
@@ -34,10 +50,7 @@ pub(super) fn encode_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<u8> {
         // Six decimals keep normals within 1e-6 and the files smaller than full precision would.
         let _ = writeln!(text, "vn {x:.6} {y:.6} {z:.6}");
     }
-    for f in faces {
-        let [a, b, c] = f.map(|i| i as u64 + 1);
-        let _ = writeln!(text, "f {a}//{a} {b}//{b} {c}//{c}");
-    }
+    text.extend_from_slice(face_text);
     text
 }
 
