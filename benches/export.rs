@@ -35,23 +35,26 @@ fn main() {
             wavy_grid("long_pants", GarmentType::LongPants, SIDE, FRAMES),
         ],
     };
-    let dir = tempfile::tempdir().expect("temp dir");
+    // RECMV_BENCH_OUT keeps the files (e.g. to run scripts/validate-gltf.mjs on them); else a temp dir.
+    let temp = tempfile::tempdir().expect("temp dir");
+    let dir = std::env::var_os("RECMV_BENCH_OUT").map_or_else(|| temp.path().to_path_buf(), Into::into);
+    std::fs::create_dir_all(&dir).expect("output dir");
     println!(
         "export bench: {} garments x {} vertices x {FRAMES} frames, {} rayon threads",
         seq.garments.len(),
         SIDE * SIDE,
         rayon::current_num_threads()
     );
-    timed("result.glb", &dir.path().join("result.glb"), |out| {
+    timed("result.glb", &dir.join("result.glb"), |out| {
         write_glb(&seq, out).expect("glb")
     });
     for (g, track) in seq.garments.iter().enumerate() {
         let name = format!("{}.glb", track.name);
-        timed(&name, &dir.path().join(&name), |out| {
+        timed(&name, &dir.join(&name), |out| {
             write_garment_glb(&seq, g, out).expect("garment glb")
         });
     }
-    timed("meshes.zip", &dir.path().join("meshes.zip"), |out| {
+    timed("meshes.zip", &dir.join("meshes.zip"), |out| {
         write_frames_zip(&seq, out).expect("zip")
     });
 }
