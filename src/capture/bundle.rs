@@ -132,7 +132,7 @@ impl Walker {
         let n = self.number(v, field)?;
         let x = n as f32;
         if !x.is_finite() {
-            self.problem(field, format!("{n} is not a finite 32-bit number"));
+            self.problem(field, format!("{v} is not a finite 32-bit number"));
             return None;
         }
         Some(x)
