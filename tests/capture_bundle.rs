@@ -8,8 +8,8 @@ use std::path::Path;
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use recmv::camera::Camera;
 use recmv::capture::{
-    BodyModelId, BodySpec, Capture, CaptureError, CaptureFormat, CurveLabel, Frame, LabelScheme, Limits, Problem, load,
-    write_bundle,
+    BodyModelId, BodySpec, Capture, CaptureError, CaptureFormat, CurveLabel, Frame, LabelScheme, Limits,
+    Problem, load, write_bundle,
 };
 use recmv::garment::GarmentType;
 use serde_json::{Value, json};
@@ -101,7 +101,8 @@ fn tar_gz_dir(root: &Path, out: &Path, prefix: &str) {
         header.set_size(bytes.len() as u64);
         header.set_mode(0o644);
         header.set_cksum();
-        tar.append_data(&mut header, format!("{prefix}{rel}"), bytes.as_slice()).unwrap();
+        tar.append_data(&mut header, format!("{prefix}{rel}"), bytes.as_slice())
+            .unwrap();
     }
     tar.into_inner().unwrap().finish().unwrap();
 }
@@ -176,7 +177,11 @@ fn has(problems: &[Problem], file: &str, field: Option<&str>, message_part: &str
             .iter()
             .any(|p| p.file == file && p.field.as_deref() == field && p.message.contains(message_part)),
         "no problem {file} / {field:?} / {message_part:?} in:\n{}",
-        problems.iter().map(|p| p.to_string()).collect::<Vec<_>>().join("\n")
+        problems
+            .iter()
+            .map(|p| p.to_string())
+            .collect::<Vec<_>>()
+            .join("\n")
     );
 }
 
@@ -202,28 +207,79 @@ fn every_problem_is_reported_at_once_with_file_and_field() {
     std::fs::remove_file(d.join("frames/000002.png")).unwrap();
     RgbImage::new(30, 24).save(d.join("frames/000001.png")).unwrap();
     RgbImage::new(W, H).save(d.join("parsing/000001.png")).unwrap();
-    GrayImage::from_fn(W, H, |x, y| Luma([if (x, y) == (5, 7) || (x, y) == (9, 9) { 23 } else { 4 }]))
-        .save(d.join("parsing/000000.png"))
-        .unwrap();
+    GrayImage::from_fn(W, H, |x, y| {
+        Luma([if (x, y) == (5, 7) || (x, y) == (9, 9) {
+            23
+        } else {
+            4
+        }])
+    })
+    .save(d.join("parsing/000000.png"))
+    .unwrap();
     GrayImage::new(W, H + 1).save(d.join("masks/000002.png")).unwrap();
 
     // The scheme is unknown here, so label values cannot be checked yet; see the next test.
     let p = problems(d, &Limits::default());
-    has(&p, "capture.json", Some("format"), "unknown format \"recmv-capture/2\"");
+    has(
+        &p,
+        "capture.json",
+        Some("format"),
+        "unknown format \"recmv-capture/2\"",
+    );
     has(&p, "capture.json", Some("fps"), "not a finite 32-bit number");
     has(&p, "capture.json", Some("extra"), "unknown field");
-    has(&p, "capture.json", Some("camera.fx"), "expected a number, found a string");
-    has(&p, "capture.json", Some("body.model"), "unknown body model \"smplx\"");
+    has(
+        &p,
+        "capture.json",
+        Some("camera.fx"),
+        "expected a number, found a string",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("body.model"),
+        "unknown body model \"smplx\"",
+    );
     has(&p, "capture.json", Some("body.betas[3]"), "not a finite");
-    has(&p, "capture.json", Some("parsing.scheme"), "unknown label scheme \"pascal\"");
-    has(&p, "capture.json", Some("garments[1]"), "unknown garment type \"poncho\"");
-    has(&p, "capture.json", Some("frames[1].pose"), "expected 72 numbers, found 69");
-    has(&p, "capture.json", Some("frames[0].trans"), "|trans| = 150.0 m is over 100 m");
-    has(&p, "capture.json", Some("frames[2].pose[5]"), "expected a number, found a string");
+    has(
+        &p,
+        "capture.json",
+        Some("parsing.scheme"),
+        "unknown label scheme \"pascal\"",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("garments[1]"),
+        "unknown garment type \"poncho\"",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("frames[1].pose"),
+        "expected 72 numbers, found 69",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("frames[0].trans"),
+        "|trans| = 150.0 m is over 100 m",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("frames[2].pose[5]"),
+        "expected a number, found a string",
+    );
     has(&p, "capture.json", Some("frames[2].trans[1]"), "not a finite");
     has(&p, "capture.json", Some("frames[2].colour"), "unknown field");
     has(&p, "frames/000002.png", None, "missing");
-    has(&p, "frames/000001.png", None, "size 30x24 differs from image_size 32x24");
+    has(
+        &p,
+        "frames/000001.png",
+        None,
+        "size 30x24 differs from image_size 32x24",
+    );
     has(&p, "parsing/000001.png", None, "8-bit single-channel");
     has(&p, "masks/000002.png", None, "size 32x25 differs");
     assert_eq!(p.len(), 17, "{p:#?}");
@@ -238,7 +294,12 @@ fn every_problem_is_reported_at_once_with_file_and_field() {
     );
     // The same map is valid LIP (0..19 covers 4, not 23): still refused.
     edit_json(d, |v| v["parsing"]["scheme"] = json!("lip"));
-    has(&problems(d, &Limits::default()), "parsing/000000.png", None, "not an LIP label (0..19)");
+    has(
+        &problems(d, &Limits::default()),
+        "parsing/000000.png",
+        None,
+        "not an LIP label (0..19)",
+    );
 }
 
 #[test]
@@ -253,24 +314,64 @@ fn frame_counts_paths_camera_and_json_syntax() {
         v["image_size"] = json!([32, 0]);
     });
     let p = problems(d, &Limits::default());
-    has(&p, "capture.json", Some("frames"), "expected at least 2 frames, found 1");
-    has(&p, "capture.json", Some("frames[0].image"), "must be a relative path inside the bundle");
-    has(&p, "capture.json", Some("frames[0].parsing"), "must be a relative path inside the bundle");
-    has(&p, "capture.json", Some("camera.world_to_camera"), "not a rotation");
-    has(&p, "capture.json", Some("image_size[1]"), "whole number of pixels");
+    has(
+        &p,
+        "capture.json",
+        Some("frames"),
+        "expected at least 2 frames, found 1",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("frames[0].image"),
+        "must be a relative path inside the bundle",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("frames[0].parsing"),
+        "must be a relative path inside the bundle",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("camera.world_to_camera"),
+        "not a rotation",
+    );
+    has(
+        &p,
+        "capture.json",
+        Some("image_size[1]"),
+        "whole number of pixels",
+    );
 
     let (dir, _) = written(3);
     let limits = Limits {
         max_frames: 2,
         ..Limits::default()
     };
-    has(&problems(dir.path(), &limits), "capture.json", Some("frames"), "3 frames is over the limit of 2");
+    has(
+        &problems(dir.path(), &limits),
+        "capture.json",
+        Some("frames"),
+        "3 frames is over the limit of 2",
+    );
 
     std::fs::write(dir.path().join("capture.json"), b"{\"format\": ").unwrap();
-    has(&problems(dir.path(), &Limits::default()), "capture.json", None, "not valid JSON");
+    has(
+        &problems(dir.path(), &Limits::default()),
+        "capture.json",
+        None,
+        "not valid JSON",
+    );
 
     let empty = tempfile::tempdir().unwrap();
-    has(&problems(empty.path(), &Limits::default()), "capture.json", None, "smpl_rec.npz");
+    has(
+        &problems(empty.path(), &Limits::default()),
+        "capture.json",
+        None,
+        "smpl_rec.npz",
+    );
 }
 
 #[test]
@@ -280,22 +381,34 @@ fn decoded_size_and_missing_paths_are_distinct_errors() {
         max_decoded_bytes: 1000,
         ..Limits::default()
     };
-    assert!(matches!(load(dir.path(), &limits), Err(CaptureError::TooLarge { limit: 1000, .. })));
+    assert!(matches!(
+        load(dir.path(), &limits),
+        Err(CaptureError::TooLarge { limit: 1000, .. })
+    ));
     let limits = Limits {
         max_total_bytes: 2000,
         ..Limits::default()
     };
-    assert!(matches!(load(dir.path(), &limits), Err(CaptureError::TooLarge { limit: 2000, .. })));
+    assert!(matches!(
+        load(dir.path(), &limits),
+        Err(CaptureError::TooLarge { limit: 2000, .. })
+    ));
     assert!(matches!(
         load(&dir.path().join("nope"), &Limits::default()),
         Err(CaptureError::Io { .. })
     ));
     let junk = dir.path().join("junk.bin");
     std::fs::write(&junk, b"hello world").unwrap();
-    assert!(matches!(load(&junk, &Limits::default()), Err(CaptureError::UnreadableArchive { .. })));
+    assert!(matches!(
+        load(&junk, &Limits::default()),
+        Err(CaptureError::UnreadableArchive { .. })
+    ));
     let bad_zip = dir.path().join("bad.zip");
     std::fs::write(&bad_zip, b"PK\x03\x04 truncated").unwrap();
-    assert!(matches!(load(&bad_zip, &Limits::default()), Err(CaptureError::UnreadableArchive { .. })));
+    assert!(matches!(
+        load(&bad_zip, &Limits::default()),
+        Err(CaptureError::UnreadableArchive { .. })
+    ));
 }
 
 fn zip_with(entries: &[(&str, &[u8])]) -> tempfile::NamedTempFile {
@@ -327,9 +440,11 @@ fn zip_entries_that_escape_or_link_are_refused() {
 
     let file = tempfile::Builder::new().suffix(".zip").tempfile().unwrap();
     let mut zip = zip::ZipWriter::new(File::create(file.path()).unwrap());
-    zip.start_file("capture.json", SimpleFileOptions::default()).unwrap();
+    zip.start_file("capture.json", SimpleFileOptions::default())
+        .unwrap();
     zip.write_all(b"{}").unwrap();
-    zip.add_symlink("frames/000000.png", "/etc/passwd", SimpleFileOptions::default()).unwrap();
+    zip.add_symlink("frames/000000.png", "/etc/passwd", SimpleFileOptions::default())
+        .unwrap();
     zip.finish().unwrap();
     assert_eq!(unsafe_entry(file.path()), "frames/000000.png");
 }
@@ -359,13 +474,19 @@ fn tar_gz_raw(entries: &[(&str, tar::EntryType, &[u8], Option<&str>)]) -> tempfi
 #[test]
 fn tar_entries_that_escape_or_link_are_refused() {
     use tar::EntryType as E;
-    let t = tar_gz_raw(&[("capture.json", E::Regular, b"{}", None), ("../x", E::Regular, b"evil", None)]);
+    let t = tar_gz_raw(&[
+        ("capture.json", E::Regular, b"{}", None),
+        ("../x", E::Regular, b"evil", None),
+    ]);
     assert_eq!(unsafe_entry(t.path()), "../x");
     let t = tar_gz_raw(&[("/abs", E::Regular, b"evil", None)]);
     assert_eq!(unsafe_entry(t.path()), "/abs");
     let t = tar_gz_raw(&[("frames/a.png", E::Symlink, b"", Some("/etc/passwd"))]);
     assert_eq!(unsafe_entry(t.path()), "frames/a.png");
-    let t = tar_gz_raw(&[("x", E::Regular, b"1", None), ("frames/b.png", E::Link, b"", Some("x"))]);
+    let t = tar_gz_raw(&[
+        ("x", E::Regular, b"1", None),
+        ("frames/b.png", E::Link, b"", Some("x")),
+    ]);
     assert_eq!(unsafe_entry(t.path()), "frames/b.png");
     let t = tar_gz_raw(&[("fifo", E::Fifo, b"", None)]);
     assert_eq!(unsafe_entry(t.path()), "fifo");
@@ -404,20 +525,29 @@ fn zip_bomb_stops_at_the_limit() {
 fn tar_gz_bomb_and_entry_count_are_capped() {
     let file = tempfile::Builder::new().suffix(".tar.gz").tempfile().unwrap();
     {
-        let gz = flate2::write::GzEncoder::new(File::create(file.path()).unwrap(), flate2::Compression::fast());
+        let gz =
+            flate2::write::GzEncoder::new(File::create(file.path()).unwrap(), flate2::Compression::fast());
         let mut tar = tar::Builder::new(gz);
         let mut header = tar::Header::new_gnu();
         header.set_size(64 << 20);
         header.set_mode(0o644);
         header.set_cksum();
-        tar.append_data(&mut header, "capture.json", std::io::Read::take(std::io::repeat(0), 64 << 20)).unwrap();
+        tar.append_data(
+            &mut header,
+            "capture.json",
+            std::io::Read::take(std::io::repeat(0), 64 << 20),
+        )
+        .unwrap();
         tar.into_inner().unwrap().finish().unwrap();
     }
     let limits = Limits {
         max_total_bytes: 4 << 20,
         ..Limits::default()
     };
-    assert!(matches!(load(file.path(), &limits), Err(CaptureError::TooLarge { .. })));
+    assert!(matches!(
+        load(file.path(), &limits),
+        Err(CaptureError::TooLarge { .. })
+    ));
 
     let names: Vec<String> = (0..20).map(|i| format!("f{i}")).collect();
     let entries: Vec<(&str, &[u8])> = names.iter().map(|n| (n.as_str(), &b"x"[..])).collect();
@@ -426,7 +556,10 @@ fn tar_gz_bomb_and_entry_count_are_capped() {
         max_entries: 10,
         ..Limits::default()
     };
-    assert!(matches!(load(z.path(), &limits), Err(CaptureError::TooManyEntries { limit: 10 })));
+    assert!(matches!(
+        load(z.path(), &limits),
+        Err(CaptureError::TooManyEntries { limit: 10 })
+    ));
 }
 
 #[cfg(unix)]
@@ -480,5 +613,11 @@ fn zip_bomb_with_a_lying_header_is_still_stopped() {
     };
     // The zip crate itself stops past the declared size; our own count of bytes read is the second line.
     let r = load(file.path(), &limits);
-    assert!(matches!(r, Err(CaptureError::TooLarge { .. }) | Err(CaptureError::UnreadableArchive { .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(CaptureError::TooLarge { .. }) | Err(CaptureError::UnreadableArchive { .. })
+        ),
+        "{r:?}"
+    );
 }

@@ -48,7 +48,9 @@ impl CameraError {
     /// The field the error is about, as it is named in capture.json's `camera` object or in camera.npz.
     pub fn field(&self) -> String {
         match self {
-            CameraError::NonFinite { field, .. } | CameraError::NonPositiveFocal { field, .. } => field.clone(),
+            CameraError::NonFinite { field, .. } | CameraError::NonPositiveFocal { field, .. } => {
+                field.clone()
+            }
             CameraError::NotRotation { .. } | CameraError::BadLastRow(_) => "world_to_camera".into(),
             CameraError::ZeroQuaternion => "quat".into(),
             CameraError::Npz { key, .. } => key.clone(),
@@ -188,7 +190,9 @@ impl Camera {
         }
         // pytorch3d's quaternion_to_matrix divides by |q|², so a non-unit quaternion is the rotation of its
         // normalized self; UnitQuaternion normalizes the same way.
-        let r_p3d = UnitQuaternion::from_quaternion(quaternion).to_rotation_matrix().into_inner();
+        let r_p3d = UnitQuaternion::from_quaternion(quaternion)
+            .to_rotation_matrix()
+            .into_inner();
         let flip = Matrix3::from_diagonal(&Vector3::new(-1.0, -1.0, 1.0));
         let r_cv = flip * r_p3d.transpose();
         let t_cv = flip * Vector3::new(t[0], t[1], t[2]);
@@ -225,11 +229,11 @@ impl Camera {
         )
     }
 
-    fn to_camera_f64(&self, p: [f32; 3]) -> [f64; 3] {
-        self.to_camera_exact(p.map(|x| x as f64))
+    fn cam_coords_of_f32(&self, p: [f32; 3]) -> [f64; 3] {
+        self.cam_coords(p.map(|x| x as f64))
     }
 
-    fn to_camera_exact(&self, p: [f64; 3]) -> [f64; 3] {
+    fn cam_coords(&self, p: [f64; 3]) -> [f64; 3] {
         let r = &self.rotation;
         let t = &self.translation;
         [0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i])
@@ -237,7 +241,7 @@ impl Camera {
 
     /// `project` in f64 throughout, for callers (and tests) that need more than f32's ~1e-4 px at 1000 px.
     pub fn project_f64(&self, p_world: [f64; 3]) -> Option<[f64; 2]> {
-        let c = self.to_camera_exact(p_world);
+        let c = self.cam_coords(p_world);
         if c[2] <= MIN_DEPTH || !c[2].is_finite() {
             return None;
         }
@@ -246,23 +250,24 @@ impl Camera {
 
     /// World point to camera coordinates (OpenCV axes).
     pub fn to_camera(&self, p_world: [f32; 3]) -> [f32; 3] {
-        self.to_camera_f64(p_world).map(|x| x as f32)
+        self.cam_coords_of_f32(p_world).map(|x| x as f32)
     }
 
     /// Depth along the optical axis (camera z) of a world point.
     pub fn depth(&self, p_world: [f32; 3]) -> f32 {
-        self.to_camera_f64(p_world)[2] as f32
+        self.cam_coords_of_f32(p_world)[2] as f32
     }
 
     /// Pixel coordinates of a world point, or None when it is on or behind the camera plane.
     pub fn project(&self, p_world: [f32; 3]) -> Option<[f32; 2]> {
-        self.project_f64(p_world.map(|x| x as f64)).map(|px| px.map(|x| x as f32))
+        self.project_f64(p_world.map(|x| x as f64))
+            .map(|px| px.map(|x| x as f32))
     }
 
     /// Pixel coordinates and depth without the depth check: the caller decides what to do with points
     /// behind the camera (their pixels are mirrored, and infinite at depth 0).
     pub fn project_with_depth(&self, p_world: [f32; 3]) -> ([f32; 2], f32) {
-        let c = self.to_camera_f64(p_world);
+        let c = self.cam_coords_of_f32(p_world);
         (self.pixel_of(c), c[2] as f32)
     }
 
@@ -419,7 +424,10 @@ mod tests {
         let py = 1.0 - 1.0 / h - cy / (h / 2.0);
         let x_ndc = fx_ndc * cam[0] / cam[2] + px;
         let y_ndc = fy_ndc * cam[1] / cam[2] + py;
-        [(w - 1.0) / 2.0 - w * x_ndc / 2.0, (h - 1.0) / 2.0 - h * y_ndc / 2.0]
+        [
+            (w - 1.0) / 2.0 - w * x_ndc / 2.0,
+            (h - 1.0) / 2.0 - h * y_ndc / 2.0,
+        ]
     }
 
     #[test]
@@ -464,17 +472,30 @@ mod tests {
 
     #[test]
     fn people_snapshot_quaternion_is_the_identity_in_opencv_axes() {
-        let cam =
-            Camera::from_recmv_npz(&npz_arrays(1000.0, 1000.0, 540.0, 540.0, [0.0, 0.0, 0.0, 1.0], [0.0; 3]))
-                .unwrap();
+        let cam = Camera::from_recmv_npz(&npz_arrays(
+            1000.0,
+            1000.0,
+            540.0,
+            540.0,
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0; 3],
+        ))
+        .unwrap();
         for (i, row) in cam.rotation.iter().enumerate() {
             for (j, &v) in row.iter().enumerate() {
-                assert!((v - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12, "{:?}", cam.rotation);
+                assert!(
+                    (v - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12,
+                    "{:?}",
+                    cam.rotation
+                );
             }
         }
         // A point right and below the axis lands right and below the principal point.
         let px = cam.project([0.1, 0.2, 2.0]).unwrap();
-        assert!((px[0] - 590.0).abs() < 1e-4 && (px[1] - 640.0).abs() < 1e-4, "{px:?}");
+        assert!(
+            (px[0] - 590.0).abs() < 1e-4 && (px[1] - 640.0).abs() < 1e-4,
+            "{px:?}"
+        );
     }
 
     #[test]
@@ -502,17 +523,28 @@ mod tests {
         assert!(matches!(e, CameraError::Npz { .. }));
 
         let mut arrays = npz_arrays(500.0, 500.0, 1.0, 1.0, [1.0, 0.0, 0.0, 0.0], [0.0; 3]);
-        arrays.insert("T".into(), parse_npy("T", &encode_npy_f32(&[2], &[0.0, 0.0])).unwrap());
+        arrays.insert(
+            "T".into(),
+            parse_npy("T", &encode_npy_f32(&[2], &[0.0, 0.0])).unwrap(),
+        );
         let e = Camera::from_recmv_npz(&arrays).unwrap_err();
         assert!(e.to_string().contains("expected 3 numbers"), "{e}");
-        arrays.insert("T".into(), parse_npy("T", &encode_npy_f32(&[3], &[0.0, f32::NAN, 0.0])).unwrap());
+        arrays.insert(
+            "T".into(),
+            parse_npy("T", &encode_npy_f32(&[3], &[0.0, f32::NAN, 0.0])).unwrap(),
+        );
         assert_eq!(Camera::from_recmv_npz(&arrays).unwrap_err().field(), "T");
         let zero = npz_arrays(500.0, 500.0, 1.0, 1.0, [0.0; 4], [0.0; 3]);
-        assert_eq!(Camera::from_recmv_npz(&zero).unwrap_err(), CameraError::ZeroQuaternion);
+        assert_eq!(
+            Camera::from_recmv_npz(&zero).unwrap_err(),
+            CameraError::ZeroQuaternion
+        );
     }
 
     fn rotated_camera() -> Camera {
-        let r = UnitQuaternion::from_euler_angles(0.3, -0.7, 1.1).to_rotation_matrix().into_inner();
+        let r = UnitQuaternion::from_euler_angles(0.3, -0.7, 1.1)
+            .to_rotation_matrix()
+            .into_inner();
         let mut m = [[0.0; 4]; 4];
         for i in 0..3 {
             for j in 0..3 {
@@ -536,7 +568,10 @@ mod tests {
             for s in [0.5f32, 2.0, 7.0] {
                 let p = [o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2]];
                 let px = cam.project(p).unwrap();
-                assert!((px[0] - u).abs() < 2e-3 && (px[1] - v).abs() < 2e-3, "{px:?} vs {u},{v}");
+                assert!(
+                    (px[0] - u).abs() < 2e-3 && (px[1] - v).abs() < 2e-3,
+                    "{px:?} vs {u},{v}"
+                );
                 assert!(cam.depth(p) > 0.0);
             }
         }
@@ -566,7 +601,12 @@ mod tests {
 
     #[test]
     fn non_rotations_are_refused() {
-        let mut scaled = [[2.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0; 4]];
+        let mut scaled = [
+            [2.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0; 4],
+        ];
         scaled[3][3] = 1.0;
         assert!(matches!(
             Camera::from_world_to_camera_4x4(1.0, 1.0, 0.0, 0.0, scaled),

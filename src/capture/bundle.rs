@@ -15,8 +15,8 @@ use super::decode;
 use super::labels::LabelScheme;
 use super::source::{Source, check_relative_path, normalize};
 use super::{
-    BodyModelId, BodySpec, Capture, CaptureError, CaptureFormat, CurveLabel, Frame, Limits, MAX_IMAGE_SIDE, Problem,
-    check_decoded_size, trans_problem,
+    BodyModelId, BodySpec, Capture, CaptureError, CaptureFormat, CurveLabel, Frame, Limits, MAX_IMAGE_SIDE,
+    Problem, check_decoded_size, trans_problem,
 };
 use crate::camera::Camera;
 use crate::garment::GarmentType;
@@ -24,7 +24,16 @@ use crate::garment::GarmentType;
 pub(crate) const FORMAT: &str = "recmv-capture/1";
 const FILE: &str = "capture.json";
 
-const TOP_KEYS: &[&str] = &["format", "fps", "image_size", "camera", "body", "parsing", "garments", "frames"];
+const TOP_KEYS: &[&str] = &[
+    "format",
+    "fps",
+    "image_size",
+    "camera",
+    "body",
+    "parsing",
+    "garments",
+    "frames",
+];
 const CAMERA_KEYS: &[&str] = &["fx", "fy", "cx", "cy", "world_to_camera"];
 const BODY_KEYS: &[&str] = &["model", "betas"];
 const PARSING_KEYS: &[&str] = &["scheme"];
@@ -74,7 +83,12 @@ impl Walker {
     }
 
     /// An object, with unknown keys reported (a misspelt optional key would otherwise be silently ignored).
-    pub(super) fn object<'a>(&mut self, v: &'a Value, field: &str, allowed: Option<&[&str]>) -> Option<&'a Map<String, Value>> {
+    pub(super) fn object<'a>(
+        &mut self,
+        v: &'a Value,
+        field: &str,
+        allowed: Option<&[&str]>,
+    ) -> Option<&'a Map<String, Value>> {
         let Some(map) = v.as_object() else {
             self.problem(field, format!("expected an object, found {}", kind(v)));
             return None;
@@ -92,7 +106,12 @@ impl Walker {
         Some(map)
     }
 
-    pub(super) fn required<'a>(&mut self, map: &'a Map<String, Value>, prefix: &str, key: &str) -> Option<&'a Value> {
+    pub(super) fn required<'a>(
+        &mut self,
+        map: &'a Map<String, Value>,
+        prefix: &str,
+        key: &str,
+    ) -> Option<&'a Value> {
         let v = map.get(key);
         if v.is_none() {
             self.problem(&join(prefix, key), "missing");
@@ -145,7 +164,10 @@ impl Walker {
 
     fn f32_array<const N: usize>(&mut self, v: &Value, field: &str) -> Option<[f32; N]> {
         let Some(items) = v.as_array() else {
-            self.problem(field, format!("expected an array of {N} numbers, found {}", kind(v)));
+            self.problem(
+                field,
+                format!("expected an array of {N} numbers, found {}", kind(v)),
+            );
             return None;
         };
         if items.len() != N {
@@ -210,7 +232,10 @@ fn walk(value: &Value, limits: &Limits) -> (Header, Vec<Problem>) {
         if fps > 0.0 && fps <= 1000.0 {
             header.fps = Some(fps);
         } else {
-            w.problem("fps", format!("{fps} is not a frame rate (expected 0 < fps <= 1000)"));
+            w.problem(
+                "fps",
+                format!("{fps} is not a frame rate (expected 0 < fps <= 1000)"),
+            );
         }
     }
     if let Some(v) = w.required(top, "", "image_size") {
@@ -249,7 +274,10 @@ fn image_size(w: &mut Walker, v: &Value) -> Option<[u32; 2]> {
     };
     let mut out = [0u32; 2];
     for (i, item) in items.iter().enumerate() {
-        match item.as_u64().filter(|&n| (1..=MAX_IMAGE_SIDE as u64).contains(&n)) {
+        match item
+            .as_u64()
+            .filter(|&n| (1..=MAX_IMAGE_SIDE as u64).contains(&n))
+        {
             Some(n) => out[i] = n as u32,
             None => {
                 w.problem(
@@ -269,7 +297,10 @@ fn camera(w: &mut Walker, v: &Value) -> Option<Camera> {
     let mut ok = true;
     for (i, key) in ["fx", "fy", "cx", "cy"].into_iter().enumerate() {
         let field = format!("camera.{key}");
-        match w.required(map, "camera", key).and_then(|v| w.finite_f64(v, &field)) {
+        match w
+            .required(map, "camera", key)
+            .and_then(|v| w.finite_f64(v, &field))
+        {
             Some(x) => intr[i] = x,
             None => ok = false,
         }
@@ -279,7 +310,10 @@ fn camera(w: &mut Walker, v: &Value) -> Option<Camera> {
         Some(m) => {
             let rows = m.as_array().filter(|r| r.len() == 4);
             let Some(rows) = rows else {
-                w.problem("camera.world_to_camera", "expected a 4x4 array of numbers (row-major)");
+                w.problem(
+                    "camera.world_to_camera",
+                    "expected a 4x4 array of numbers (row-major)",
+                );
                 return None;
             };
             let mut out = [[0.0f64; 4]; 4];
@@ -343,7 +377,10 @@ fn body(w: &mut Walker, v: &Value) -> Option<BodySpec> {
 
 fn garments(w: &mut Walker, v: &Value) -> Option<Vec<GarmentType>> {
     let Some(items) = v.as_array() else {
-        w.problem("garments", format!("expected an array of garment types, found {}", kind(v)));
+        w.problem(
+            "garments",
+            format!("expected an array of garment types, found {}", kind(v)),
+        );
         return None;
     };
     let mut out = Vec::new();
@@ -368,17 +405,28 @@ fn frames(w: &mut Walker, v: &Value, limits: &Limits) -> Option<Vec<FrameSpec>> 
         return None;
     };
     if items.len() < 2 {
-        w.problem("frames", format!("expected at least 2 frames, found {}", items.len()));
+        w.problem(
+            "frames",
+            format!("expected at least 2 frames, found {}", items.len()),
+        );
     }
     if items.len() > limits.max_frames {
         // Not walked further: the count alone refuses it, and walking would cost time for nothing.
         w.problem(
             "frames",
-            format!("{} frames is over the limit of {}", items.len(), limits.max_frames),
+            format!(
+                "{} frames is over the limit of {}",
+                items.len(),
+                limits.max_frames
+            ),
         );
         return None;
     }
-    let specs = items.iter().enumerate().map(|(i, item)| frame(w, item, i)).collect();
+    let specs = items
+        .iter()
+        .enumerate()
+        .map(|(i, item)| frame(w, item, i))
+        .collect();
     Some(specs)
 }
 
@@ -552,9 +600,13 @@ pub(super) fn load(source: &Source, limits: &Limits) -> Result<Capture, CaptureE
     let mut frames = Vec::with_capacity(specs.len());
     for (index, (spec, files)) in specs.into_iter().zip(decoded).enumerate() {
         // Every None below came with a problem, so with none reported all are present.
-        let (Some(image), Some(parsing), Some(pose), Some(trans), Some(curve_labels)) =
-            (files.image, files.parsing, spec.pose, spec.trans, spec.curve_labels)
-        else {
+        let (Some(image), Some(parsing), Some(pose), Some(trans), Some(curve_labels)) = (
+            files.image,
+            files.parsing,
+            spec.pose,
+            spec.trans,
+            spec.curve_labels,
+        ) else {
             return Err(CaptureError::Invalid(vec![Problem::field(
                 FILE,
                 format!("frames[{index}]"),
@@ -669,7 +721,10 @@ pub fn write_bundle(capture: &Capture, dir: &Path) -> Result<(), CaptureError> {
             (
                 format!("frames/{i:06}.png"),
                 format!("parsing/{i:06}.png"),
-                capture.frames[i].mask.as_ref().map(|_| format!("masks/{i:06}.png")),
+                capture.frames[i]
+                    .mask
+                    .as_ref()
+                    .map(|_| format!("masks/{i:06}.png")),
             )
         })
         .collect();
@@ -679,11 +734,29 @@ pub fn write_bundle(capture: &Capture, dir: &Path) -> Result<(), CaptureError> {
         .zip(names.par_iter())
         .try_for_each(|(frame, (image, parsing, mask))| {
             let img = &frame.image;
-            write_png(&dir.join(image), img.as_raw(), img.width(), img.height(), ExtendedColorType::Rgb8)?;
+            write_png(
+                &dir.join(image),
+                img.as_raw(),
+                img.width(),
+                img.height(),
+                ExtendedColorType::Rgb8,
+            )?;
             let p = &frame.parsing;
-            write_png(&dir.join(parsing), p.as_raw(), p.width(), p.height(), ExtendedColorType::L8)?;
+            write_png(
+                &dir.join(parsing),
+                p.as_raw(),
+                p.width(),
+                p.height(),
+                ExtendedColorType::L8,
+            )?;
             if let (Some(m), Some(name)) = (&frame.mask, mask) {
-                write_png(&dir.join(name), m.as_raw(), m.width(), m.height(), ExtendedColorType::L8)?;
+                write_png(
+                    &dir.join(name),
+                    m.as_raw(),
+                    m.width(),
+                    m.height(),
+                    ExtendedColorType::L8,
+                )?;
             }
             Ok::<(), CaptureError>(())
         })?;

@@ -60,7 +60,11 @@ fn format_name(f: ImageFormat) -> &'static str {
     match f {
         ImageFormat::Png => "PNG",
         ImageFormat::Jpeg => "JPEG",
-        _ => f.extensions_str().first().copied().unwrap_or("an unsupported format"),
+        _ => f
+            .extensions_str()
+            .first()
+            .copied()
+            .unwrap_or("an unsupported format"),
     }
 }
 
@@ -93,7 +97,10 @@ pub(crate) fn parsing_png(
         ));
     }
     let DynamicImage::ImageLuma8(map) = decode_all(rel, decoder)? else {
-        return Err(Problem::file(rel, "a parsing map must be an 8-bit single-channel PNG"));
+        return Err(Problem::file(
+            rel,
+            "a parsing map must be an 8-bit single-channel PNG",
+        ));
     };
     if let Some(scheme) = scheme {
         check_labels(rel, &map, scheme)?;
@@ -129,7 +136,12 @@ pub(crate) fn check_labels(rel: &str, map: &GrayImage, scheme: LabelScheme) -> R
 
 /// A foreground mask PNG. Single-channel masks are kept as stored; others become 255 wherever any
 /// channel is non-zero, REC-MV's reading of its RobustVideoMatting masks.
-pub(crate) fn mask_png(rel: &str, bytes: &[u8], size: Option<[u32; 2]>, binarize: bool) -> Result<GrayImage, Problem> {
+pub(crate) fn mask_png(
+    rel: &str,
+    bytes: &[u8],
+    size: Option<[u32; 2]>,
+    binarize: bool,
+) -> Result<GrayImage, Problem> {
     let decoder = open(rel, bytes, &[ImageFormat::Png], size)?;
     let img = decode_all(rel, decoder)?;
     let gray = match img {
@@ -147,7 +159,12 @@ pub(crate) fn mask_png(rel: &str, bytes: &[u8], size: Option<[u32; 2]>, binarize
 }
 
 /// REC-MV's parsing map: an HxW .npy of integer labels (any integer dtype).
-pub(crate) fn parsing_npy(rel: &str, bytes: &[u8], size: Option<[u32; 2]>, scheme: LabelScheme) -> Result<GrayImage, Problem> {
+pub(crate) fn parsing_npy(
+    rel: &str,
+    bytes: &[u8],
+    size: Option<[u32; 2]>,
+    scheme: LabelScheme,
+) -> Result<GrayImage, Problem> {
     let array = crate::npy::parse_npy(rel, bytes).map_err(|e| Problem::file(rel, e.to_string()))?;
     let (h, w) = match array.shape.as_slice() {
         [h, w] | [h, w, 1] => (*h, *w),
@@ -167,12 +184,18 @@ pub(crate) fn parsing_npy(rel: &str, bytes: &[u8], size: Option<[u32; 2]>, schem
         ));
     }
     let (Ok(w32), Ok(h32)) = (u32::try_from(w), u32::try_from(h)) else {
-        return Err(Problem::file(rel, format!("shape {:?} is too large", array.shape)));
+        return Err(Problem::file(
+            rel,
+            format!("shape {:?} is too large", array.shape),
+        ));
     };
     let values = array
         .to_i64(rel)
         .map_err(|_| Problem::file(rel, "expected integer labels"))?;
-    if let Some(first) = values.iter().position(|&v| !(0..scheme.label_count() as i64).contains(&v)) {
+    if let Some(first) = values
+        .iter()
+        .position(|&v| !(0..scheme.label_count() as i64).contains(&v))
+    {
         let count = values
             .iter()
             .filter(|&&v| !(0..scheme.label_count() as i64).contains(&v))

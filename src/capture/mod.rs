@@ -258,7 +258,12 @@ pub fn load(path: &Path, limits: &Limits) -> Result<Capture, CaptureError> {
 }
 
 /// Refuses captures whose decoded frames would not fit the memory cap, before decoding any of them.
-fn check_decoded_size(frames: usize, size: [u32; 2], masks: bool, limits: &Limits) -> Result<(), CaptureError> {
+fn check_decoded_size(
+    frames: usize,
+    size: [u32; 2],
+    masks: bool,
+    limits: &Limits,
+) -> Result<(), CaptureError> {
     let per_pixel = if masks { 5 } else { 4 };
     let bytes = (frames as u64)
         .saturating_mul(size[0] as u64)
@@ -317,7 +322,13 @@ mod tests {
             assert_eq!(m.as_str().parse::<BodyModelId>(), Ok(m));
             assert_eq!(serde_json::to_string(&m).unwrap(), format!("\"{m}\""));
         }
-        assert!("smplx".parse::<BodyModelId>().unwrap_err().to_string().contains("open-body-v1"));
+        assert!(
+            "smplx"
+                .parse::<BodyModelId>()
+                .unwrap_err()
+                .to_string()
+                .contains("open-body-v1")
+        );
     }
 
     #[test]

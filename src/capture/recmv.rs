@@ -13,8 +13,8 @@ use super::decode;
 use super::labels::LabelScheme;
 use super::source::Source;
 use super::{
-    BodyModelId, BodySpec, Capture, CaptureError, CaptureFormat, CurveLabel, Frame, Limits, Problem, camera_message,
-    check_decoded_size, trans_problem,
+    BodyModelId, BodySpec, Capture, CaptureError, CaptureFormat, CurveLabel, Frame, Limits, Problem,
+    camera_message, check_decoded_size, trans_problem,
 };
 use crate::camera::Camera;
 
@@ -29,13 +29,21 @@ const FEATURELINES: &str = "featurelines";
 
 /// Files of `dir` named `<number>.<ext>` by number. Other names (REC-MV's `000000_rect.txt`,
 /// `mask_parsing_000000.npy`) are not frames and are skipped.
-fn numbered_files(source: &Source, dir: &str, exts: &[&str], problems: &mut Vec<Problem>) -> BTreeMap<usize, String> {
+fn numbered_files(
+    source: &Source,
+    dir: &str,
+    exts: &[&str],
+    problems: &mut Vec<Problem>,
+) -> BTreeMap<usize, String> {
     let mut out = BTreeMap::new();
     for name in source.list(dir) {
         let Some((stem, ext)) = name.rsplit_once('.') else {
             continue;
         };
-        if stem.is_empty() || !stem.bytes().all(|b| b.is_ascii_digit()) || !exts.contains(&ext.to_ascii_lowercase().as_str()) {
+        if stem.is_empty()
+            || !stem.bytes().all(|b| b.is_ascii_digit())
+            || !exts.contains(&ext.to_ascii_lowercase().as_str())
+        {
             continue;
         }
         let Ok(index) = stem.parse::<usize>() else {
@@ -85,7 +93,10 @@ fn read_smpl(source: &Source, problems: &mut Vec<Problem>) -> Result<Option<Smpl
     let mut field = |key: &str, message: String| problems.push(Problem::field(SMPL, key, message));
 
     let finite_rows = |key: &str, width: usize, values: &[f64], field: &mut dyn FnMut(&str, String)| {
-        let rows: Vec<Vec<f32>> = values.chunks_exact(width).map(|c| c.iter().map(|&x| x as f32).collect()).collect();
+        let rows: Vec<Vec<f32>> = values
+            .chunks_exact(width)
+            .map(|c| c.iter().map(|&x| x as f32).collect())
+            .collect();
         if let Some(bad) = rows.iter().position(|r| r.iter().any(|x| !x.is_finite())) {
             field(&format!("{key}[{bad}]"), "has a non-finite value".into());
             return None;
@@ -98,7 +109,10 @@ fn read_smpl(source: &Source, problems: &mut Vec<Problem>) -> Result<Option<Smpl
         Some(a) => {
             let ok_shape = matches!(a.shape.as_slice(), [_, 24, 3] | [_, 72]);
             match (ok_shape, a.to_f64("poses")) {
-                (false, _) => field("poses", format!("expected shape (F, 24, 3) or (F, 72), found {:?}", a.shape)),
+                (false, _) => field(
+                    "poses",
+                    format!("expected shape (F, 24, 3) or (F, 72), found {:?}", a.shape),
+                ),
                 (true, Err(e)) => field("poses", e.to_string()),
                 (true, Ok(v)) => {
                     if let Some(rows) = finite_rows("poses", 72, &v, &mut field) {
@@ -129,7 +143,10 @@ fn read_smpl(source: &Source, problems: &mut Vec<Problem>) -> Result<Option<Smpl
     match arrays.get("shape") {
         None => field("shape", "missing (the 10 SMPL betas)".into()),
         Some(a) => match (matches!(a.shape.as_slice(), [10] | [1, 10]), a.to_f64("shape")) {
-            (false, _) => field("shape", format!("expected 10 betas, shape (10,), found {:?}", a.shape)),
+            (false, _) => field(
+                "shape",
+                format!("expected 10 betas, shape (10,), found {:?}", a.shape),
+            ),
             (true, Err(e)) => field("shape", e.to_string()),
             (true, Ok(v)) => {
                 if let Some(rows) = finite_rows("shape", 10, &v, &mut field) {
@@ -142,12 +159,16 @@ fn read_smpl(source: &Source, problems: &mut Vec<Problem>) -> Result<Option<Smpl
     // which one is unknown.
     if let Some(a) = arrays.get("gender") {
         smpl.model = match &a.data {
-            crate::npy::ArrayData::Text(t) if t.len() == 1 => match t[0].trim().to_ascii_lowercase().as_str() {
+            crate::npy::ArrayData::Text(t) if t.len() == 1 => match t[0].trim().to_ascii_lowercase().as_str()
+            {
                 "male" | "m" => Some(BodyModelId::SmplMale),
                 "female" | "f" => Some(BodyModelId::SmplFemale),
                 "neutral" => Some(BodyModelId::SmplNeutral),
                 other => {
-                    field("gender", format!("unknown gender {other:?}; expected male, female or neutral"));
+                    field(
+                        "gender",
+                        format!("unknown gender {other:?}; expected male, female or neutral"),
+                    );
                     None
                 }
             },
@@ -184,8 +205,8 @@ fn read_camera(source: &Source, problems: &mut Vec<Problem>) -> Result<Option<Ca
 }
 
 fn featurelines(rel: &str, bytes: &[u8]) -> Result<Vec<CurveLabel>, Vec<Problem>> {
-    let value: Value =
-        serde_json::from_slice(bytes).map_err(|e| vec![Problem::file(rel, format!("not valid JSON: {e}"))])?;
+    let value: Value = serde_json::from_slice(bytes)
+        .map_err(|e| vec![Problem::file(rel, format!("not valid JSON: {e}"))])?;
     let mut w = Walker::new(rel);
     let labels = w
         .object(&value, "", None)
@@ -198,7 +219,10 @@ fn featurelines(rel: &str, bytes: &[u8]) -> Result<Vec<CurveLabel>, Vec<Problem>
 }
 
 /// Width and height of the first frame whose header reads, to check all others against.
-fn first_image_size(source: &Source, imgs: &BTreeMap<usize, String>) -> Result<Option<[u32; 2]>, CaptureError> {
+fn first_image_size(
+    source: &Source,
+    imgs: &BTreeMap<usize, String>,
+) -> Result<Option<[u32; 2]>, CaptureError> {
     for rel in imgs.values() {
         if let Ok(bytes) = decode::read_file(source, rel)?
             && let Ok(reader) = ImageReader::new(Cursor::new(&*bytes)).with_guessed_format()
@@ -231,9 +255,7 @@ pub(super) fn load(source: &Source, limits: &Limits) -> Result<Capture, CaptureE
     if let Some(gap) = (0..n).find(|i| !imgs.contains_key(i)) {
         problems.push(Problem::file(
             &format!("{IMGS}/"),
-            format!(
-                "no image for frame {gap:06}: REC-MV requires images numbered from 000000 without gaps"
-            ),
+            format!("no image for frame {gap:06}: REC-MV requires images numbered from 000000 without gaps"),
         ));
     }
     if n < 2 {
@@ -299,7 +321,9 @@ pub(super) fn load(source: &Source, limits: &Limits) -> Result<Capture, CaptureE
                 Err(p) => f.problems.push(p),
             }
             match parsings.get(&i) {
-                None => f.problems.push(Problem::file(&format!("{PARSING}/{i:06}.npy"), "missing")),
+                None => f
+                    .problems
+                    .push(Problem::file(&format!("{PARSING}/{i:06}.npy"), "missing")),
                 Some(rel) => {
                     match decode::read_file(source, rel)?
                         .and_then(|b| decode::parsing_npy(rel, &b, size, LabelScheme::Atr))
@@ -310,11 +334,13 @@ pub(super) fn load(source: &Source, limits: &Limits) -> Result<Capture, CaptureE
                 }
             }
             match masks.get(&i) {
-                None if !masks.is_empty() => {
-                    f.problems.push(Problem::file(&format!("{MASKS}/{i:06}.png"), "missing"))
-                }
+                None if !masks.is_empty() => f
+                    .problems
+                    .push(Problem::file(&format!("{MASKS}/{i:06}.png"), "missing")),
                 None => {}
-                Some(rel) => match decode::read_file(source, rel)?.and_then(|b| decode::mask_png(rel, &b, size, true)) {
+                Some(rel) => match decode::read_file(source, rel)?
+                    .and_then(|b| decode::mask_png(rel, &b, size, true))
+                {
                     Ok(m) => f.mask = Some(m),
                     Err(p) => f.problems.push(p),
                 },
@@ -353,9 +379,12 @@ pub(super) fn load(source: &Source, limits: &Limits) -> Result<Capture, CaptureE
     };
     let mut frames = Vec::with_capacity(n);
     for ((index, _), files) in order.into_iter().zip(decoded) {
-        let (Some(image), Some(parsing), Some(pose), Some(trans)) =
-            (files.image, files.parsing, smpl.poses.get(index), smpl.trans.get(index))
-        else {
+        let (Some(image), Some(parsing), Some(pose), Some(trans)) = (
+            files.image,
+            files.parsing,
+            smpl.poses.get(index),
+            smpl.trans.get(index),
+        ) else {
             return Err(CaptureError::Invalid(vec![Problem::file(
                 &format!("{IMGS}/{index:06}"),
                 "incomplete frame",

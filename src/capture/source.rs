@@ -164,7 +164,9 @@ impl Source {
                     Err(e) => return Err(ReadError::Unreadable(e.to_string())),
                 };
                 if !real.starts_with(root) {
-                    return Err(ReadError::Unreadable("resolves outside the capture folder".into()));
+                    return Err(ReadError::Unreadable(
+                        "resolves outside the capture folder".into(),
+                    ));
                 }
                 let file = File::open(&real).map_err(|e| ReadError::Unreadable(e.to_string()))?;
                 let remaining = self.budget.remaining();
@@ -264,7 +266,8 @@ pub(crate) fn check_relative_path(path: &str) -> Result<(), String> {
     let p = Path::new(path);
     let bad = path.contains('\\')
         || path.contains('\0')
-        || p.components().any(|c| !matches!(c, Component::Normal(_) | Component::CurDir));
+        || p.components()
+            .any(|c| !matches!(c, Component::Normal(_) | Component::CurDir));
     if bad {
         return Err(format!(
             "{path:?} must be a relative path inside the bundle ('/'-separated, no `..`)"
@@ -281,7 +284,11 @@ pub(crate) fn normalize(path: &str) -> String {
         .join("/")
 }
 
-fn insert_entry(files: &mut BTreeMap<String, Vec<u8>>, name: String, bytes: Vec<u8>) -> Result<(), CaptureError> {
+fn insert_entry(
+    files: &mut BTreeMap<String, Vec<u8>>,
+    name: String,
+    bytes: Vec<u8>,
+) -> Result<(), CaptureError> {
     if files.contains_key(&name) {
         // Readers disagree on which duplicate wins, which is how archives show different content to a
         // scanner and to the extractor.
@@ -295,7 +302,13 @@ fn insert_entry(files: &mut BTreeMap<String, Vec<u8>>, name: String, bytes: Vec<
 }
 
 /// Reads up to `remaining` bytes, counting what actually comes out of the decompressor.
-fn read_capped(reader: &mut impl Read, remaining: u64, hint: u64, limit: u64, entry: &str) -> Result<Vec<u8>, ReadFail> {
+fn read_capped(
+    reader: &mut impl Read,
+    remaining: u64,
+    hint: u64,
+    limit: u64,
+    entry: &str,
+) -> Result<Vec<u8>, ReadFail> {
     let mut bytes = Vec::with_capacity(hint.min(remaining).min(64 << 20) as usize);
     reader
         .take(remaining.saturating_add(1))
@@ -312,7 +325,11 @@ enum ReadFail {
     Fatal(CaptureError),
 }
 
-fn read_zip(path: &Path, limits: &Limits, budget: &Budget) -> Result<BTreeMap<String, Vec<u8>>, CaptureError> {
+fn read_zip(
+    path: &Path,
+    limits: &Limits,
+    budget: &Budget,
+) -> Result<BTreeMap<String, Vec<u8>>, CaptureError> {
     let shown = path.display().to_string();
     let unreadable = |reason: String| CaptureError::UnreadableArchive {
         path: shown.clone(),
@@ -330,7 +347,9 @@ fn read_zip(path: &Path, limits: &Limits, budget: &Budget) -> Result<BTreeMap<St
     }
     let mut files = BTreeMap::new();
     for i in 0..zip.len() {
-        let mut entry = zip.by_index(i).map_err(|e| unreadable(format!("entry {i}: {e}")))?;
+        let mut entry = zip
+            .by_index(i)
+            .map_err(|e| unreadable(format!("entry {i}: {e}")))?;
         let name = entry
             .name()
             .map_err(|e| unreadable(format!("entry {i}: {e}")))?
@@ -351,10 +370,11 @@ fn read_zip(path: &Path, limits: &Limits, budget: &Budget) -> Result<BTreeMap<St
         if declared > remaining {
             return Err(too_large(budget.limit, &name));
         }
-        let bytes = read_capped(&mut entry, remaining, declared, budget.limit, &name).map_err(|f| match f {
-            ReadFail::Io(e) => unreadable(format!("{name}: {e}")),
-            ReadFail::Fatal(e) => e,
-        })?;
+        let bytes =
+            read_capped(&mut entry, remaining, declared, budget.limit, &name).map_err(|f| match f {
+                ReadFail::Io(e) => unreadable(format!("{name}: {e}")),
+                ReadFail::Fatal(e) => e,
+            })?;
         budget.charge(bytes.len() as u64, &name)?;
         insert_entry(&mut files, clean, bytes)?;
     }
@@ -373,7 +393,9 @@ impl<R: Read> Read for CountingReader<R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         if self.remaining == 0 {
             self.exceeded.set(true);
-            return Err(std::io::Error::other("decompressed stream exceeds the size limit"));
+            return Err(std::io::Error::other(
+                "decompressed stream exceeds the size limit",
+            ));
         }
         let want = buf.len().min(self.remaining.min(usize::MAX as u64) as usize);
         let n = self.inner.read(&mut buf[..want])?;
@@ -382,7 +404,11 @@ impl<R: Read> Read for CountingReader<R> {
     }
 }
 
-fn read_tar_gz(path: &Path, limits: &Limits, budget: &Budget) -> Result<BTreeMap<String, Vec<u8>>, CaptureError> {
+fn read_tar_gz(
+    path: &Path,
+    limits: &Limits,
+    budget: &Budget,
+) -> Result<BTreeMap<String, Vec<u8>>, CaptureError> {
     let shown = path.display().to_string();
     let file = File::open(path).map_err(|source| CaptureError::Io {
         path: shown.clone(),
@@ -456,10 +482,11 @@ fn read_tar_gz(path: &Path, limits: &Limits, budget: &Budget) -> Result<BTreeMap
         if declared > remaining {
             return Err(too_large(budget.limit, &name));
         }
-        let bytes = read_capped(&mut entry, remaining, declared, budget.limit, &name).map_err(|f| match f {
-            ReadFail::Io(e) => fail(e),
-            ReadFail::Fatal(e) => e,
-        })?;
+        let bytes =
+            read_capped(&mut entry, remaining, declared, budget.limit, &name).map_err(|f| match f {
+                ReadFail::Io(e) => fail(e),
+                ReadFail::Fatal(e) => e,
+            })?;
         budget.charge(bytes.len() as u64, &name)?;
         insert_entry(&mut files, clean, bytes)?;
     }
@@ -498,7 +525,10 @@ mod tests {
 
     #[test]
     fn entry_names_are_cleaned_or_refused() {
-        assert_eq!(clean_entry_name("./frames//000000.png").unwrap(), "frames/000000.png");
+        assert_eq!(
+            clean_entry_name("./frames//000000.png").unwrap(),
+            "frames/000000.png"
+        );
         for bad in ["../x", "a/../../x", "/etc/passwd", "C:/x", "..\\x", "a\0b"] {
             assert!(
                 matches!(clean_entry_name(bad), Err(CaptureError::UnsafeEntry { ref entry, .. }) if entry == bad),

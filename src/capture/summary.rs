@@ -85,7 +85,11 @@ pub fn summarize(capture: &Capture) -> CaptureSummary {
             label: l as u8,
             name: capture.scheme.label_name(l as u8).unwrap_or("?"),
             pixel_fraction: pixels[l] as f64 / total.max(1) as f64,
-            person_fraction: if l == 0 { 0.0 } else { pixels[l] as f64 / person.max(1) as f64 },
+            person_fraction: if l == 0 {
+                0.0
+            } else {
+                pixels[l] as f64 / person.max(1) as f64
+            },
             frames: frames_present[l] as usize,
         })
         .collect();
@@ -94,7 +98,9 @@ pub fn summarize(capture: &Capture) -> CaptureSummary {
     let areas = Areas {
         person,
         upper: area(s.upper_clothes()),
-        coat: s.label_of(super::BodyPart::Coat).map_or(0, |l| pixels[l as usize]),
+        coat: s
+            .label_of(super::BodyPart::Coat)
+            .map_or(0, |l| pixels[l as usize]),
         pants: area(s.pants()),
         skirt: area(s.skirt()),
         dress: area(s.dress()),
@@ -110,7 +116,11 @@ pub fn summarize(capture: &Capture) -> CaptureSummary {
         body_model: capture.body.model,
         garments: capture.garments.clone(),
         frames_with_mask: capture.frames.iter().filter(|f| f.mask.is_some()).count(),
-        frames_with_curve_labels: capture.frames.iter().filter(|f| !f.curve_labels.is_empty()).count(),
+        frames_with_curve_labels: capture
+            .frames
+            .iter()
+            .filter(|f| !f.curve_labels.is_empty())
+            .count(),
         labels,
         suggested_garments: suggest(&areas),
     }
@@ -150,7 +160,10 @@ fn suggest(a: &Areas) -> Vec<GarmentSuggestion> {
         if a.coat * 2 > a.upper {
             out.push(GarmentSuggestion {
                 garment: GarmentType::Coat,
-                evidence: format!("coat label is {} of the upper clothes", pct(share(a.coat, a.upper))),
+                evidence: format!(
+                    "coat label is {} of the upper clothes",
+                    pct(share(a.coat, a.upper))
+                ),
             });
         } else {
             let arm_share = share(a.arms, a.arms + a.upper);
@@ -187,8 +200,113 @@ fn suggest(a: &Areas) -> Vec<GarmentSuggestion> {
     } else if present(a.skirt) {
         out.push(GarmentSuggestion {
             garment: GarmentType::Skirt,
-            evidence: format!("skirt label covers {} of the person", pct(share(a.skirt, a.person))),
+            evidence: format!(
+                "skirt label covers {} of the person",
+                pct(share(a.skirt, a.person))
+            ),
         });
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::capture::{BodySpec, Frame};
+    use image::{GrayImage, Luma, RgbImage};
+
+    /// A 2-frame capture whose parsing maps hold `rows`: (label, number of 10-pixel rows).
+    fn capture(scheme: LabelScheme, rows: &[(u8, u32)]) -> Capture {
+        let h: u32 = rows.iter().map(|r| r.1).sum::<u32>() + 10;
+        let map = GrayImage::from_fn(10, h, |_, y| {
+            let mut top = 0;
+            for &(label, n) in rows {
+                if y < top + n {
+                    return Luma([label]);
+                }
+                top += n;
+            }
+            Luma([0])
+        });
+        let frame = |index| Frame {
+            index,
+            image: RgbImage::new(10, h),
+            parsing: map.clone(),
+            mask: None,
+            pose: [0.0; 72],
+            trans: [0.0; 3],
+            curve_labels: Vec::new(),
+        };
+        Capture {
+            fps: 30.0,
+            image_size: [10, h],
+            camera: Camera::identity(10.0, 10.0, 5.0, 5.0),
+            body: BodySpec {
+                model: BodyModelId::OpenBodyV1,
+                betas: [0.0; 10],
+            },
+            scheme,
+            garments: Vec::new(),
+            frames: vec![frame(0), frame(1)],
+            format: CaptureFormat::Bundle,
+        }
+    }
+
+    fn suggested(c: &Capture) -> Vec<GarmentType> {
+        summarize(c)
+            .suggested_garments
+            .iter()
+            .map(|g| g.garment)
+            .collect()
+    }
+
+    #[test]
+    fn label_fractions_count_pixels_and_frames() {
+        // 10 rows hair, 30 rows upper clothes, 10 rows background: 50 rows of 10 pixels.
+        let s = summarize(&capture(LabelScheme::Atr, &[(2, 10), (4, 30)]));
+        assert_eq!(s.frames, 2);
+        let names: Vec<&str> = s.labels.iter().map(|l| l.name).collect();
+        assert_eq!(names, vec!["background", "hair", "upper-clothes"]);
+        let upper = &s.labels[2];
+        assert!((upper.pixel_fraction - 0.6).abs() < 1e-12);
+        assert!((upper.person_fraction - 0.75).abs() < 1e-12);
+        assert_eq!(upper.frames, 2);
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["labels"][1]["name"], "hair");
+        assert_eq!(json["format"], "bundle");
+    }
+
+    #[test]
+    fn sleeves_and_pants_length_follow_skin_share() {
+        // Long: arms 2/(2+30) = 6%, legs 0.
+        let long = capture(LabelScheme::Atr, &[(4, 30), (14, 2), (6, 30), (9, 2)]);
+        assert_eq!(
+            suggested(&long),
+            vec![GarmentType::LongSleeveUpper, GarmentType::LongPants]
+        );
+        // Short: arms 10/(10+25) = 29%, legs 15/(15+15) = 50%.
+        let short = capture(LabelScheme::Atr, &[(4, 25), (15, 10), (6, 15), (12, 15)]);
+        assert_eq!(
+            suggested(&short),
+            vec![GarmentType::ShortSleeveUpper, GarmentType::ShortPants]
+        );
+    }
+
+    #[test]
+    fn skirt_dress_and_lip_coat() {
+        let skirt = capture(LabelScheme::Atr, &[(4, 30), (5, 20), (12, 10)]);
+        assert_eq!(
+            suggested(&skirt),
+            vec![GarmentType::LongSleeveUpper, GarmentType::Skirt]
+        );
+        let dress = capture(LabelScheme::Atr, &[(4, 5), (7, 40), (13, 10)]);
+        assert_eq!(suggested(&dress), vec![GarmentType::Dress]);
+        // LIP: coat 7 dominates upper clothes 5; pants are 9 there.
+        let coat = capture(LabelScheme::Lip, &[(7, 30), (5, 5), (9, 30)]);
+        assert_eq!(suggested(&coat), vec![GarmentType::Coat, GarmentType::LongPants]);
+        // A stray pixel row of pants (1 of 61 rows < 2%) suggests nothing.
+        let stray = capture(LabelScheme::Atr, &[(4, 60), (6, 1)]);
+        assert_eq!(suggested(&stray), vec![GarmentType::LongSleeveUpper]);
+    }
 }
