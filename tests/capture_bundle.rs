@@ -96,6 +96,14 @@ fn zip_dir(root: &Path, out: &Path, prefix: &str) {
 fn tar_gz_dir(root: &Path, out: &Path, prefix: &str) {
     let gz = flate2::write::GzEncoder::new(File::create(out).unwrap(), flate2::Compression::fast());
     let mut tar = tar::Builder::new(gz);
+    // As `git archive` writes: a pax global header first.
+    let comment = b"52 comment=0123456789abcdef0123456789abcdef01234567\n";
+    let mut global = tar::Header::new_ustar();
+    global.set_entry_type(tar::EntryType::XGlobalHeader);
+    global.set_path("pax_global_header").unwrap();
+    global.set_size(comment.len() as u64);
+    global.set_cksum();
+    tar.append(&global, &comment[..]).unwrap();
     for (rel, bytes) in files_under(root) {
         let mut header = tar::Header::new_gnu();
         header.set_size(bytes.len() as u64);

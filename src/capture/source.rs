@@ -418,7 +418,7 @@ fn read_tar_gz(
     // Headers and padding take up to 1 KiB per entry on top of the file bytes.
     let stream_cap = budget
         .limit
-        .saturating_add((limits.max_entries as u64 + 2).saturating_mul(1024));
+        .saturating_add((limits.max_entries as u64).saturating_add(2).saturating_mul(1024));
     let counting = CountingReader {
         inner: flate2::read::MultiGzDecoder::new(BufReader::new(file)),
         remaining: stream_cap,
@@ -465,7 +465,10 @@ fn read_tar_gz(
                 clean_entry_name(&name)?;
                 continue;
             }
-            E::Regular | E::Continuous => {}
+            // git archive writes a pax global header (the commit id): metadata, not a file.
+            E::XGlobalHeader => continue,
+            // Sparse files expand to more than they store; read_capped below counts the expanded bytes.
+            E::Regular | E::Continuous | E::GNUSparse => {}
             other => {
                 return Err(CaptureError::UnsafeEntry {
                     entry: name,
