@@ -157,6 +157,18 @@ impl LabelScheme {
     pub fn dress(self) -> Vec<u8> {
         self.labels_of(&[P::Dress])
     }
+    /// The labels a parser gives to pixels of this garment type.
+    pub fn garment_labels(self, garment: crate::garment::GarmentType) -> Vec<u8> {
+        use crate::garment::GarmentType as G;
+        match garment {
+            G::ShortSleeveUpper | G::LongSleeveUpper | G::NoSleeveUpper | G::Tube | G::Coat => {
+                self.upper_clothes()
+            }
+            G::Dress => self.dress(),
+            G::Skirt => self.skirt(),
+            G::LongPants | G::ShortPants => self.pants(),
+        }
+    }
     pub fn face(self) -> Vec<u8> {
         self.labels_of(&[P::Face])
     }

@@ -1,2 +1,15 @@
 //! The reconstruction pipeline: stages from a capture to garment sequences, with progress and cancel.
-//! Knows nothing of HTTP or SQL; the service drives it through one call.
+//! Knows nothing of HTTP or SQL; the service drives it through one call, `run`.
+
+pub mod artifacts;
+pub mod pipeline;
+pub mod progress;
+pub mod report;
+
+pub use artifacts::{Artifact, ArtifactError, write_artifacts};
+pub use pipeline::{Preset, ReconError, ReconOptions, ReconResult, run};
+pub use progress::{
+    CancelToken, CheckpointStore, CollectProgress, DirCheckpoints, MemoryCheckpoints, NoProgress,
+    ProgressEvent, ProgressSink,
+};
+pub use report::Report;

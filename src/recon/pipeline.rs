@@ -1,0 +1,336 @@
+//! The pipeline's one entry point: a capture, options, a progress sink, a cancel token and a checkpoint
+//! store in; one open mesh per garment over all frames out, with the job's quality report.
+//!
+//! Stages today: `templates` (subject's shaped body, skinning field, one template per garment) and `pose`
+//! (each template skinned to every frame's SMPL parameters): the honest baseline every later stage must
+//! beat. Curve, surface and registration stages slot in between without the call changing.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::progress::{CancelToken, CheckpointStore, ProgressEvent, ProgressSink};
+use super::report::{Report, StageTiming, mask_iou_per_frame};
+use crate::body::{BodyModel, NUM_JOINTS, SkinningField, skinning};
+use crate::capture::{BodyModelId, Capture};
+use crate::export::{GarmentTrack, Sequence};
+use crate::garment::{GarmentType, Template, TemplateError, make_template};
+
+/// Named trade-offs between time and accuracy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    Preview,
+    #[default]
+    Standard,
+    High,
+}
+
+impl Preset {
+    /// Cells on the long side of the skinning grid.
+    pub fn skinning_resolution(self) -> usize {
+        match self {
+            Preset::Preview => 48,
+            Preset::Standard => skinning::DEFAULT_RESOLUTION,
+            Preset::High => 96,
+        }
+    }
+    /// Evaluate mask IoU on every k-th frame.
+    pub fn report_stride(self) -> usize {
+        match self {
+            Preset::Preview => 10,
+            Preset::Standard => 3,
+            Preset::High => 1,
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "preview" => Ok(Preset::Preview),
+            "standard" => Ok(Preset::Standard),
+            "high" => Ok(Preset::High),
+            _ => Err(format!(
+                "unknown preset {s:?}; known presets: preview, standard, high"
+            )),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReconOptions {
+    /// The garments to reconstruct; empty means the capture's own list.
+    pub garments: Vec<GarmentType>,
+    #[serde(default)]
+    pub preset: Preset,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReconError {
+    #[error("no garments to reconstruct: name them in the job or in the capture")]
+    NoGarments,
+    #[error("{first} and {second} cannot be worn together: {reason}")]
+    Outfit {
+        first: GarmentType,
+        second: GarmentType,
+        reason: &'static str,
+    },
+    #[error("body: {0}")]
+    Body(#[from] crate::body::BodyError),
+    #[error("template: {0}")]
+    Template(#[from] TemplateError),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// What a run produces.
+#[derive(Debug, Clone)]
+pub struct ReconResult {
+    pub sequence: Sequence,
+    pub templates: Vec<Template>,
+    pub report: Report,
+}
+
+#[derive(Serialize, Deserialize)]
+struct SavedTemplate {
+    vertices: Vec<[f32; 3]>,
+    faces: Vec<[u32; 3]>,
+    curves: Vec<(crate::garment::CurveName, Vec<u32>)>,
+}
+
+/// Positions of one mesh in one frame.
+type Positions = Vec<[f32; 3]>;
+
+#[derive(Serialize, Deserialize)]
+struct TemplatesCheckpoint {
+    garments: Vec<GarmentType>,
+    betas: [f32; 10],
+    meshes: Vec<SavedTemplate>,
+}
+
+/// Runs the pipeline. Everything parallel runs on the caller's rayon pool (`pool.install(|| run(..))`),
+/// so the caller's thread budget holds.
+pub fn run(
+    capture: &Capture,
+    body: &BodyModel,
+    options: &ReconOptions,
+    progress: &dyn ProgressSink,
+    cancel: &CancelToken,
+    checkpoints: &dyn CheckpointStore,
+) -> Result<ReconResult, ReconError> {
+    let garments = if options.garments.is_empty() {
+        capture.garments.clone()
+    } else {
+        options.garments.clone()
+    };
+    check_outfit(&garments)?;
+    if capture.body.model != BodyModelId::OpenBodyV1 && body.name.contains("embedded") {
+        progress.report(ProgressEvent::Warning {
+            message: format!(
+                "the capture's SMPL parameters are for {} but the server uses the embedded open body; \
+                 betas and joint positions differ between the two models",
+                capture.body.model
+            ),
+        });
+    }
+    let mut timings = Vec::new();
+    let stage = |name: &str| {
+        progress.report(ProgressEvent::StageStarted {
+            stage: name.to_string(),
+        });
+        (name.to_string(), Instant::now())
+    };
+    let finish = |(name, t0): (String, Instant), timings: &mut Vec<StageTiming>| {
+        let seconds = t0.elapsed().as_secs_f64();
+        progress.report(ProgressEvent::StageFinished {
+            stage: name.clone(),
+            seconds,
+        });
+        timings.push(StageTiming { stage: name, seconds });
+    };
+
+    // Stage 1: templates on the subject's body.
+    let s = stage("templates");
+    let shaped = body.shaped(&capture.body.betas)?;
+    let field = SkinningField::build(
+        &shaped.vertices,
+        &body.weights,
+        options.preset.skinning_resolution(),
+        skinning::DEFAULT_MARGIN,
+    );
+    if cancel.is_cancelled() {
+        return Err(ReconError::Cancelled);
+    }
+    let restored = checkpoints
+        .load("templates")
+        .and_then(|b| serde_json::from_slice::<TemplatesCheckpoint>(&b).ok())
+        .filter(|c| c.garments == garments && c.betas == capture.body.betas);
+    let templates: Vec<Template> = match restored {
+        Some(c) => garments
+            .iter()
+            .zip(c.meshes)
+            .map(|(&g, t)| Template {
+                garment_type: g,
+                mesh: crate::geometry::Mesh::new(t.vertices, t.faces),
+                curves: t.curves,
+            })
+            .collect(),
+        None => {
+            let mut out = Vec::new();
+            for (i, &g) in garments.iter().enumerate() {
+                out.push(make_template(body, &shaped, g)?);
+                progress.report(ProgressEvent::Progress {
+                    stage: "templates".into(),
+                    fraction: (i + 1) as f64 / garments.len() as f64,
+                    losses: vec![],
+                });
+                if cancel.is_cancelled() {
+                    return Err(ReconError::Cancelled);
+                }
+            }
+            let ckpt = TemplatesCheckpoint {
+                garments: garments.clone(),
+                betas: capture.body.betas,
+                meshes: out
+                    .iter()
+                    .map(|t| SavedTemplate {
+                        vertices: t.mesh.vertices.clone(),
+                        faces: t.mesh.faces.clone(),
+                        curves: t.curves.clone(),
+                    })
+                    .collect(),
+            };
+            if let Ok(bytes) = serde_json::to_vec(&ckpt)
+                && let Err(e) = checkpoints.save("templates", &bytes)
+            {
+                progress.report(ProgressEvent::Warning {
+                    message: format!("could not save a checkpoint: {e}"),
+                });
+            }
+            out
+        }
+    };
+    finish(s, &mut timings);
+
+    // Stage 2: pose every template in every frame.
+    let s = stage("pose");
+    let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
+        .iter()
+        .map(|t| t.mesh.vertices.par_iter().map(|p| field.weights_at(*p)).collect())
+        .collect();
+    let frames = capture.frames.len();
+    let mut per_frame: Vec<Vec<Vec<[f32; 3]>>> = Vec::with_capacity(frames);
+    let mut bodies = Vec::with_capacity(frames);
+    let chunk = 16;
+    for start in (0..frames).step_by(chunk) {
+        if cancel.is_cancelled() {
+            return Err(ReconError::Cancelled);
+        }
+        let end = (start + chunk).min(frames);
+        let posed: Vec<(Vec<Positions>, Positions)> = capture.frames[start..end]
+            .par_iter()
+            .map(|f| {
+                let (_, skin, _) = body.joint_transforms(&shaped.joints, &f.pose, f.trans);
+                let garments = templates
+                    .iter()
+                    .zip(&weights)
+                    .map(|(t, w)| {
+                        t.mesh
+                            .vertices
+                            .iter()
+                            .zip(w)
+                            .map(|(p, w)| skin.apply(w, *p))
+                            .collect()
+                    })
+                    .collect();
+                let body_vertices = shaped
+                    .vertices
+                    .iter()
+                    .zip(&body.weights)
+                    .map(|(p, w)| skin.apply(w, *p))
+                    .collect();
+                (garments, body_vertices)
+            })
+            .collect();
+        for (g, b) in posed {
+            per_frame.push(g);
+            bodies.push(b);
+        }
+        progress.report(ProgressEvent::Progress {
+            stage: "pose".into(),
+            fraction: end as f64 / frames as f64,
+            losses: vec![],
+        });
+    }
+    let tracks: Vec<GarmentTrack> = templates
+        .iter()
+        .enumerate()
+        .map(|(gi, t)| GarmentTrack {
+            name: t.garment_type.as_str().to_string(),
+            garment_type: t.garment_type,
+            faces: t.mesh.faces.clone(),
+            canonical: t.mesh.vertices.clone(),
+            frames: per_frame.iter().map(|f| f[gi].clone()).collect(),
+        })
+        .collect();
+    finish(s, &mut timings);
+
+    // Stage 3: the job's own quality signals.
+    let s = stage("report");
+    let sequence = Sequence {
+        fps: capture.fps,
+        garments: tracks,
+    };
+    let iou = mask_iou_per_frame(
+        capture,
+        &sequence,
+        &bodies,
+        &body.faces,
+        options.preset.report_stride(),
+        cancel,
+    )?;
+    finish(s, &mut timings);
+    let report = Report::new(capture, &sequence, options, iou, timings);
+    Ok(ReconResult {
+        sequence,
+        templates,
+        report,
+    })
+}
+
+/// At most one upper garment (or a dress, which is both) and one bottom.
+fn check_outfit(garments: &[GarmentType]) -> Result<(), ReconError> {
+    if garments.is_empty() {
+        return Err(ReconError::NoGarments);
+    }
+    for (i, &a) in garments.iter().enumerate() {
+        for &b in &garments[i + 1..] {
+            if a == b {
+                return Err(ReconError::Outfit {
+                    first: a,
+                    second: b,
+                    reason: "the same garment twice",
+                });
+            }
+            let dress = |g: GarmentType| g == GarmentType::Dress;
+            if dress(a) || dress(b) {
+                return Err(ReconError::Outfit {
+                    first: a,
+                    second: b,
+                    reason: "a dress is worn alone",
+                });
+            }
+            if a.is_bottom() == b.is_bottom() {
+                return Err(ReconError::Outfit {
+                    first: a,
+                    second: b,
+                    reason: "one upper garment and one bottom at most",
+                });
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,159 @@
+//! The job's own quality signals, computed without ground truth: per-frame mask IoU of each rendered
+//! garment against its parsing label, plus sizes and stage timings; written as report.json.
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::pipeline::{ReconError, ReconOptions};
+use super::progress::CancelToken;
+use crate::capture::Capture;
+use crate::export::Sequence;
+use crate::render::{RasterOptions, rasterize_many};
+
+/// Projected vertices `[u, v, z]` and the faces they belong to.
+type ScreenMesh<'a> = (Vec<[f32; 3]>, &'a [[u32; 3]]);
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageTiming {
+    pub stage: String,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GarmentReport {
+    pub name: String,
+    pub garment_type: String,
+    pub vertices: usize,
+    pub faces: usize,
+    /// Mask IoU per evaluated frame (index, IoU), rendered with the body as occluder.
+    pub mask_iou: Vec<(usize, f64)>,
+    pub mask_iou_mean: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    pub method: String,
+    pub preset: String,
+    pub frames: usize,
+    pub fps: f32,
+    pub garments: Vec<GarmentReport>,
+    pub stages: Vec<StageTiming>,
+}
+
+impl Report {
+    pub fn new(
+        capture: &Capture,
+        sequence: &Sequence,
+        options: &ReconOptions,
+        iou: Vec<Vec<(usize, f64)>>,
+        stages: Vec<StageTiming>,
+    ) -> Self {
+        let garments = sequence
+            .garments
+            .iter()
+            .zip(iou)
+            .map(|(g, iou)| GarmentReport {
+                name: g.name.clone(),
+                garment_type: g.garment_type.to_string(),
+                vertices: g.canonical.len(),
+                faces: g.faces.len(),
+                mask_iou_mean: if iou.is_empty() {
+                    0.0
+                } else {
+                    iou.iter().map(|x| x.1).sum::<f64>() / iou.len() as f64
+                },
+                mask_iou: iou,
+            })
+            .collect();
+        Report {
+            method: "template baseline (skinned templates)".into(),
+            preset: format!("{:?}", options.preset).to_lowercase(),
+            frames: capture.frames.len(),
+            fps: capture.fps,
+            garments,
+            stages,
+        }
+    }
+}
+
+/// Renders body and garments into one z-buffer per evaluated frame and compares each garment's visible
+/// silhouette with its parsing labels. Returns per garment the (frame, IoU) list.
+pub fn mask_iou_per_frame(
+    capture: &Capture,
+    sequence: &Sequence,
+    body_frames: &[Vec<[f32; 3]>],
+    body_faces: &[[u32; 3]],
+    stride: usize,
+    cancel: &CancelToken,
+) -> Result<Vec<Vec<(usize, f64)>>, ReconError> {
+    let [w, h] = capture.image_size;
+    let (w, h) = (w as usize, h as usize);
+    let frames: Vec<usize> = (0..capture.frames.len()).step_by(stride.max(1)).collect();
+    let labels: Vec<Vec<u8>> = sequence
+        .garments
+        .iter()
+        .map(|g| capture.scheme.garment_labels(g.garment_type))
+        .collect();
+    let per_frame: Vec<Option<Vec<f64>>> = frames
+        .par_iter()
+        .map(|&fi| {
+            if cancel.is_cancelled() {
+                return None;
+            }
+            let project = |p: &[f32; 3]| {
+                let ([u, v], z) = capture.camera.project_with_depth(*p);
+                [u, v, z]
+            };
+            let mut meshes: Vec<ScreenMesh> = sequence
+                .garments
+                .iter()
+                .map(|g| (g.frames[fi].iter().map(project).collect(), g.faces.as_slice()))
+                .collect();
+            meshes.push((body_frames[fi].iter().map(project).collect(), body_faces));
+            let raster = rasterize_many(
+                &meshes,
+                w,
+                h,
+                &RasterOptions {
+                    parallel: false,
+                    ..Default::default()
+                },
+            )
+            .ok()?;
+            let parsing = &capture.frames[fi].parsing;
+            Some(
+                labels
+                    .iter()
+                    .enumerate()
+                    .map(|(gi, labels)| {
+                        let mut inter = 0usize;
+                        let mut union = 0usize;
+                        for (i, &m) in raster.mesh.iter().enumerate() {
+                            let rendered = m == gi as u32;
+                            let labelled = labels.contains(&parsing.as_raw()[i]);
+                            inter += (rendered && labelled) as usize;
+                            union += (rendered || labelled) as usize;
+                        }
+                        if union == 0 {
+                            1.0
+                        } else {
+                            inter as f64 / union as f64
+                        }
+                    })
+                    .collect(),
+            )
+        })
+        .collect();
+    if cancel.is_cancelled() {
+        return Err(ReconError::Cancelled);
+    }
+    let mut out = vec![Vec::new(); sequence.garments.len()];
+    for (&fi, ious) in frames.iter().zip(per_frame) {
+        if let Some(ious) = ious {
+            for (gi, iou) in ious.into_iter().enumerate() {
+                out[gi].push((fi, iou));
+            }
+        }
+    }
+    Ok(out)
+}
