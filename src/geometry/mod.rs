@@ -2,6 +2,7 @@
 //! One algorithm a file; everything works on plain `[f32; 3]` points.
 
 pub mod clip;
+pub mod laplacian;
 pub mod mesh;
 pub mod nearest;
 
