@@ -2,6 +2,7 @@
 //! Knows nothing of HTTP or SQL; the service drives it through one call, `run`.
 
 pub mod artifacts;
+pub mod curves;
 pub mod pipeline;
 pub mod progress;
 pub mod report;

@@ -1,0 +1,508 @@
+//! Fitting canonical 3D curves to 2D visible curves over keyframes: the projection Chamfer through skinning
+//! and the camera, the slope and on-surface terms, with analytic gradients and Adam.
+//!
+//! Two stages as in REC-MV (notes 5.3, 5.2): a rigid one (scale, rotation, translation per curve, about 150
+//! steps) and a non-rigid one over the per-point steps (a_i, b_i). The skinning Jacobian includes the
+//! weights' own spatial gradient from the skinning field, `M + sum_k (A_k p) grad w_k^T`: near joints it is
+//! a tenth of the total and dropping it biases the fit.
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::model::{Curve3d, Rigid, a3, v3};
+use crate::body::{SkinningField, SkinningTransforms};
+use crate::camera::Camera;
+use crate::geometry::PointGrid;
+
+/// One keyframe's view of one curve: what the camera saw, and which of the curve's points it could see.
+#[derive(Debug, Clone)]
+pub struct CurveObservation {
+    /// Target points in pixels (the visible 2D curve pieces, densely sampled).
+    pub targets: Vec<[f64; 2]>,
+    /// Per curve point: visible in this frame (surface-aware z-buffer test).
+    pub visible: Vec<bool>,
+}
+
+/// One keyframe: its skinning transforms, and per curve its observation (None when not seen at all).
+#[derive(Debug, Clone)]
+pub struct Keyframe {
+    pub frame: usize,
+    pub skinning: SkinningTransforms,
+    pub observations: Vec<Option<CurveObservation>>,
+}
+
+/// Loss weights and schedule.
+#[derive(Debug, Clone, Copy)]
+pub struct FitOptions {
+    pub rigid_steps: usize,
+    pub nonrigid_steps: usize,
+    /// Huber threshold of the projection term, pixels.
+    pub huber_px: f64,
+    pub slope_weight: f64,
+    /// Weight of the squared distance (m^2) to the garment surface, against squared pixels.
+    pub surface_weight: f64,
+    /// Keeps the per-point steps near their start (b in metres, a relative).
+    pub step_weight: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self {
+            rigid_steps: 150,
+            nonrigid_steps: 200,
+            huber_px: 20.0,
+            slope_weight: 20.0,
+            surface_weight: 2.0e4,
+            step_weight: 50.0,
+        }
+    }
+}
+
+/// The losses of one evaluation, for progress reports.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct FitLosses {
+    pub projection: f64,
+    pub slope: f64,
+    pub surface: f64,
+    /// Mean distance, in pixels, of visible projected points to their nearest target point.
+    pub reprojection_px: f64,
+}
+
+/// Loss and gradient with respect to each curve point (canonical), for one curve over all keyframes.
+pub fn projection_gradient(
+    points: &[[f64; 3]],
+    curve: usize,
+    keyframes: &[Keyframe],
+    field: &SkinningField,
+    camera: &Camera,
+    huber: f64,
+) -> (f64, Vec<[f64; 3]>, f64) {
+    let n = points.len();
+    let weights: Vec<([f32; 24], [[f32; 3]; 24])> = points
+        .iter()
+        .map(|p| field.weights_and_gradient(p.map(|x| x as f32)))
+        .collect();
+    let r_cam = Matrix3::from_row_slice(&camera.rotation.concat());
+    let t_cam = v3(camera.translation);
+    let per_frame: Vec<(f64, Vec<[f64; 3]>, f64, usize)> = keyframes
+        .par_iter()
+        .filter_map(|kf| {
+            let obs = kf.observations.get(curve)?.as_ref()?;
+            let vis: Vec<usize> = (0..n)
+                .filter(|&i| obs.visible.get(i).copied().unwrap_or(false))
+                .collect();
+            if vis.is_empty() || obs.targets.is_empty() {
+                return None;
+            }
+            let mut grad = vec![[0.0f64; 3]; n];
+            // Project the visible points, keeping each one's Jacobian d(uv)/d(canonical point).
+            let mut uv = Vec::with_capacity(vis.len());
+            let mut jac = Vec::with_capacity(vis.len());
+            for &i in &vis {
+                let (w, dw) = &weights[i];
+                let m = kf.skinning.blend(w);
+                let mut a = Matrix3::new(
+                    m[0] as f64,
+                    m[1] as f64,
+                    m[2] as f64,
+                    m[4] as f64,
+                    m[5] as f64,
+                    m[6] as f64,
+                    m[8] as f64,
+                    m[9] as f64,
+                    m[10] as f64,
+                );
+                let t = Vector3::new(m[3] as f64, m[7] as f64, m[11] as f64);
+                let p = v3(points[i]);
+                let xw = a * p + t;
+                for (k, g) in dw.iter().enumerate() {
+                    if g.iter().all(|x| *x == 0.0) {
+                        continue;
+                    }
+                    let tk = &kf.skinning.0[k];
+                    let ak = Vector3::new(
+                        tk[0] as f64 * p.x + tk[1] as f64 * p.y + tk[2] as f64 * p.z + tk[3] as f64,
+                        tk[4] as f64 * p.x + tk[5] as f64 * p.y + tk[6] as f64 * p.z + tk[7] as f64,
+                        tk[8] as f64 * p.x + tk[9] as f64 * p.y + tk[10] as f64 * p.z + tk[11] as f64,
+                    );
+                    a += ak * Vector3::new(g[0] as f64, g[1] as f64, g[2] as f64).transpose();
+                }
+                let xc = r_cam * xw + t_cam;
+                let z = xc.z.max(1e-6);
+                uv.push([camera.fx * xc.x / z + camera.cx, camera.fy * xc.y / z + camera.cy]);
+                let duv_dxc = nalgebra::Matrix2x3::new(
+                    camera.fx / z,
+                    0.0,
+                    -camera.fx * xc.x / (z * z),
+                    0.0,
+                    camera.fy / z,
+                    -camera.fy * xc.y / (z * z),
+                );
+                jac.push(duv_dxc * r_cam * a);
+            }
+            let rho = |d2: f64| -> (f64, f64) {
+                // Value and d(value)/d(d^2).
+                let d = d2.sqrt();
+                if d <= huber {
+                    (d2, 1.0)
+                } else {
+                    (huber * (2.0 * d - huber), huber / d.max(1e-12))
+                }
+            };
+            let mut loss = 0.0;
+            let mut guv = vec![[0.0f64; 2]; vis.len()];
+            let mut reproj = 0.0;
+            let nearest = |p: [f64; 2], set: &[[f64; 2]]| -> (usize, f64) {
+                set.iter()
+                    .enumerate()
+                    .map(|(j, q)| (j, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)))
+                    .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
+            };
+            let inv_p = 1.0 / vis.len() as f64;
+            for (k, p) in uv.iter().enumerate() {
+                let (j, d2) = nearest(*p, &obs.targets);
+                let (v, dv) = rho(d2);
+                loss += v * inv_p;
+                reproj += d2.sqrt() * inv_p;
+                let q = obs.targets[j];
+                guv[k][0] += 2.0 * dv * (p[0] - q[0]) * inv_p;
+                guv[k][1] += 2.0 * dv * (p[1] - q[1]) * inv_p;
+            }
+            let inv_q = 1.0 / obs.targets.len() as f64;
+            for q in &obs.targets {
+                let (k, d2) = nearest(*q, &uv);
+                let (v, dv) = rho(d2);
+                loss += v * inv_q;
+                guv[k][0] += 2.0 * dv * (uv[k][0] - q[0]) * inv_q;
+                guv[k][1] += 2.0 * dv * (uv[k][1] - q[1]) * inv_q;
+            }
+            for (k, &i) in vis.iter().enumerate() {
+                let g = jac[k].transpose() * nalgebra::Vector2::new(guv[k][0], guv[k][1]);
+                grad[i] = [g.x, g.y, g.z];
+            }
+            Some((loss, grad, reproj, 1))
+        })
+        .collect();
+    let frames = per_frame.len().max(1) as f64;
+    let mut grad = vec![[0.0f64; 3]; n];
+    let mut loss = 0.0;
+    let mut reproj = 0.0;
+    for (l, g, r, _) in &per_frame {
+        loss += l / frames;
+        reproj += r / frames;
+        for i in 0..n {
+            for k in 0..3 {
+                grad[i][k] += g[i][k] / frames;
+            }
+        }
+    }
+    (loss, grad, reproj)
+}
+
+/// Slope term: the sum over the closed loop of 1 - cos(angle between consecutive edges), and its gradient.
+pub fn slope_gradient(points: &[[f64; 3]]) -> (f64, Vec<[f64; 3]>) {
+    let n = points.len();
+    let mut grad = vec![[0.0f64; 3]; n];
+    let mut loss = 0.0;
+    for i in 0..n {
+        let (prev, next) = ((i + n - 1) % n, (i + 1) % n);
+        let e1 = v3(points[i]) - v3(points[prev]);
+        let e2 = v3(points[next]) - v3(points[i]);
+        let (l1, l2) = (e1.norm().max(1e-12), e2.norm().max(1e-12));
+        let cos = e1.dot(&e2) / (l1 * l2);
+        loss += 1.0 - cos;
+        let d_e1 = -(e2 / (l1 * l2) - e1 * (cos / (l1 * l1)));
+        let d_e2 = -(e1 / (l1 * l2) - e2 * (cos / (l2 * l2)));
+        for k in 0..3 {
+            grad[i][k] += d_e1[k] - d_e2[k];
+            grad[prev][k] -= d_e1[k];
+            grad[next][k] += d_e2[k];
+        }
+    }
+    (loss, grad)
+}
+
+/// On-surface term: mean squared distance from each point to its nearest surface sample.
+pub fn surface_gradient(points: &[[f64; 3]], surface: &PointGrid) -> (f64, Vec<[f64; 3]>) {
+    let n = points.len().max(1) as f64;
+    let mut loss = 0.0;
+    let grad = points
+        .iter()
+        .map(|p| {
+            let q = surface
+                .nearest(p.map(|x| x as f32))
+                .map(|(i, _)| surface.points()[i as usize]);
+            match q {
+                Some(q) => {
+                    let d = [p[0] - q[0] as f64, p[1] - q[1] as f64, p[2] - q[2] as f64];
+                    loss += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / n;
+                    d.map(|x| 2.0 * x / n)
+                }
+                None => [0.0; 3],
+            }
+        })
+        .collect();
+    (loss, grad)
+}
+
+/// Adam on a flat parameter vector.
+#[derive(Debug, Clone)]
+pub struct Adam {
+    m: Vec<f64>,
+    v: Vec<f64>,
+    t: i32,
+}
+
+impl Adam {
+    pub fn new(n: usize) -> Self {
+        Self {
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            t: 0,
+        }
+    }
+    /// One step with per-parameter learning rates.
+    pub fn step(&mut self, params: &mut [f64], grad: &[f64], lr: &[f64]) {
+        const B1: f64 = 0.9;
+        const B2: f64 = 0.999;
+        self.t += 1;
+        let (c1, c2) = (1.0 - B1.powi(self.t), 1.0 - B2.powi(self.t));
+        for i in 0..params.len() {
+            self.m[i] = B1 * self.m[i] + (1.0 - B1) * grad[i];
+            self.v[i] = B2 * self.v[i] + (1.0 - B2) * grad[i] * grad[i];
+            params[i] -= lr[i] * (self.m[i] / c1) / ((self.v[i] / c2).sqrt() + 1e-12);
+        }
+    }
+}
+
+/// Rigid stage for one curve: returns the best transform found (scale, rotation, translation).
+pub fn fit_rigid(
+    curve: &Curve3d,
+    index: usize,
+    keyframes: &[Keyframe],
+    field: &SkinningField,
+    camera: &Camera,
+    options: &FitOptions,
+    cancelled: &dyn Fn() -> bool,
+) -> (Rigid, FitLosses) {
+    let base = curve.points();
+    let c = v3(curve.center);
+    // Parameters: scale, rotation (3), translation (3).
+    let mut params = vec![1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let lr = [0.005, 0.002, 0.002, 0.002, 0.004, 0.004, 0.004];
+    let mut adam = Adam::new(7);
+    let mut best = (f64::INFINITY, Rigid::default(), FitLosses::default());
+    for _ in 0..options.rigid_steps {
+        if cancelled() {
+            break;
+        }
+        let rigid = Rigid {
+            scale: params[0],
+            rotation: [params[1], params[2], params[3]],
+            translation: [params[4], params[5], params[6]],
+        };
+        let r = rigid.rotation();
+        let q: Vec<Vector3<f64>> = base.iter().map(|p| r * ((v3(*p) - c) * rigid.scale)).collect();
+        let pts: Vec<[f64; 3]> = q.iter().map(|q| a3(c + v3(rigid.translation) + q)).collect();
+        let (loss, g, reproj) = projection_gradient(&pts, index, keyframes, field, camera, options.huber_px);
+        if loss < best.0 {
+            best = (
+                loss,
+                rigid,
+                FitLosses {
+                    projection: loss,
+                    reprojection_px: reproj,
+                    ..Default::default()
+                },
+            );
+        }
+        let mut grad = [0.0f64; 7];
+        for (i, gi) in g.iter().enumerate() {
+            let gv = v3(*gi);
+            // d p / d s = R (p0 - c); a left rotation perturbation d moves p by d x q.
+            grad[0] += gv.dot(&(r * (v3(base[i]) - c)));
+            let rot = q[i].cross(&gv);
+            for k in 0..3 {
+                grad[1 + k] += rot[k];
+                grad[4 + k] += gv[k];
+            }
+        }
+        adam.step(&mut params, &grad, &lr);
+        params[0] = params[0].clamp(0.5, 2.0);
+    }
+    (best.1, best.2)
+}
+
+/// Non-rigid stage for one curve: optimizes its per-point steps in place.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_nonrigid(
+    curve: &mut Curve3d,
+    index: usize,
+    keyframes: &[Keyframe],
+    field: &SkinningField,
+    camera: &Camera,
+    surface: &PointGrid,
+    options: &FitOptions,
+    cancelled: &dyn Fn() -> bool,
+) -> FitLosses {
+    let n = curve.len();
+    let mut params: Vec<f64> = curve.a.iter().chain(&curve.b).copied().collect();
+    let start = params.clone();
+    let mean_radius = curve.radii.iter().sum::<f64>() / n.max(1) as f64;
+    // Steps of about half a centimetre: a is relative to the radius, b is metres.
+    let lr: Vec<f64> = (0..2 * n)
+        .map(|i| {
+            if i < n {
+                0.005 / (mean_radius / 0.1).max(0.2)
+            } else {
+                0.0005
+            }
+        })
+        .collect();
+    let mut adam = Adam::new(2 * n);
+    let mut losses = FitLosses::default();
+    for _ in 0..options.nonrigid_steps {
+        if cancelled() {
+            break;
+        }
+        curve.a.copy_from_slice(&params[..n]);
+        curve.b.copy_from_slice(&params[n..]);
+        let pts = curve.points();
+        let (proj, gp, reproj) = projection_gradient(&pts, index, keyframes, field, camera, options.huber_px);
+        let (slope, gs) = slope_gradient(&pts);
+        let (surf, go) = surface_gradient(&pts, surface);
+        losses = FitLosses {
+            projection: proj,
+            slope,
+            surface: surf,
+            reprojection_px: reproj,
+        };
+        let mut grad = vec![0.0f64; 2 * n];
+        for i in 0..n {
+            let g = v3(gp[i]) + v3(gs[i]) * options.slope_weight + v3(go[i]) * options.surface_weight;
+            let radial = if curve.a[i] > 0.0 { curve.radii[i] } else { 0.0 };
+            grad[i] = g.dot(&v3(curve.dirs[i])) * radial;
+            grad[n + i] = g.dot(&v3(curve.normal));
+        }
+        for i in 0..2 * n {
+            let scale = if i < n { 1.0 } else { 1.0 / 0.01 };
+            grad[i] += 2.0 * options.step_weight * (params[i] - start[i]) * scale * scale * 1e-2;
+        }
+        adam.step(&mut params, &grad, &lr);
+    }
+    curve.a.copy_from_slice(&params[..n]);
+    curve.b.copy_from_slice(&params[n..]);
+    losses
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::body::{BodyModel, skinning};
+    use std::sync::OnceLock;
+
+    fn setup() -> &'static (BodyModel, SkinningField) {
+        static S: OnceLock<(BodyModel, SkinningField)> = OnceLock::new();
+        S.get_or_init(|| {
+            let b = BodyModel::embedded().unwrap();
+            let f = SkinningField::build(&b.v_template, &b.weights, 32, skinning::DEFAULT_MARGIN);
+            (b, f)
+        })
+    }
+
+    fn ring(n: usize) -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64 / n as f64 * std::f64::consts::TAU;
+                [
+                    0.15 * t.cos(),
+                    -0.2 + 0.02 * (3.0 * t).sin(),
+                    0.12 * t.sin() - 0.05,
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn projection_gradient_matches_finite_differences() {
+        let (body, field) = setup();
+        let shaped = body.shaped(&[]).unwrap();
+        let mut pose = [0.0f32; 72];
+        pose[0] = std::f32::consts::PI;
+        pose[4] = 0.4;
+        let (_, skinning, _) = body.joint_transforms(&shaped.joints, &pose, [0.0, 0.0, 3.0]);
+        let camera = Camera::identity(500.0, 500.0, 256.0, 256.0);
+        let pts = ring(24);
+        // Targets: the ring's own projection moved a few pixels, so nearest neighbours are unambiguous.
+        let targets: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| {
+                let xw = skinning.apply(&field.weights_at(p.map(|x| x as f32)), p.map(|x| x as f32));
+                let ([u, v], _) = camera.project_with_depth(xw);
+                [u as f64 + 6.0, v as f64 - 4.0]
+            })
+            .collect();
+        let kf = Keyframe {
+            frame: 0,
+            skinning,
+            observations: vec![Some(CurveObservation {
+                targets,
+                visible: (0..24).map(|i| i % 5 != 0).collect(),
+            })],
+        };
+        let kfs = [kf];
+        for huber in [1e6, 15.0] {
+            let (_, g, _) = projection_gradient(&pts, 0, &kfs, field, &camera, huber);
+            // Skinning weights are f32, so a tiny step drowns in rounding; a millimetre is a fifth of a pixel.
+            let h = 2e-4;
+            for i in [1, 7, 13] {
+                for k in 0..3 {
+                    let mut hi = pts.clone();
+                    let mut lo = pts.clone();
+                    hi[i][k] += h;
+                    lo[i][k] -= h;
+                    let (lh, _, _) = projection_gradient(&hi, 0, &kfs, field, &camera, huber);
+                    let (ll, _, _) = projection_gradient(&lo, 0, &kfs, field, &camera, huber);
+                    let numeric = (lh - ll) / (2.0 * h);
+                    let tol = 2e-2 * numeric.abs() + 2.0;
+                    assert!(
+                        (numeric - g[i][k]).abs() < tol,
+                        "point {i} axis {k}: {numeric} vs {}",
+                        g[i][k]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn slope_gradient_matches_finite_differences() {
+        let pts = ring(12);
+        let (_, g) = slope_gradient(&pts);
+        let h = 1e-7;
+        for i in 0..12 {
+            for k in 0..3 {
+                let mut hi = pts.clone();
+                let mut lo = pts.clone();
+                hi[i][k] += h;
+                lo[i][k] -= h;
+                let numeric = (slope_gradient(&hi).0 - slope_gradient(&lo).0) / (2.0 * h);
+                assert!(
+                    (numeric - g[i][k]).abs() < 1e-4 * numeric.abs().max(1.0),
+                    "{numeric} vs {}",
+                    g[i][k]
+                );
+            }
+        }
+        // A regular polygon's slope loss is n (1 - cos(2 pi / n)).
+        let flat: Vec<[f64; 3]> = (0..12)
+            .map(|i| {
+                let t = i as f64 / 12.0 * std::f64::consts::TAU;
+                [t.cos(), 0.0, t.sin()]
+            })
+            .collect();
+        let expected = 12.0 * (1.0 - (std::f64::consts::TAU / 12.0).cos());
+        assert!((slope_gradient(&flat).0 - expected).abs() < 1e-12);
+    }
+}
