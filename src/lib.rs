@@ -10,6 +10,7 @@ pub mod capture;
 pub mod export;
 pub mod garment;
 pub mod geometry;
+pub mod metrics;
 pub mod npy;
 pub mod recon;
 pub mod render;
