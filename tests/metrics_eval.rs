@@ -44,8 +44,16 @@ fn sphere(r: f64, center: [f64; 3], seg: usize, rings: usize) -> Mesh {
 /// The two garments' true rest meshes: an upper sphere and a smaller one below it.
 fn garments() -> Vec<(&'static str, GarmentType, Mesh)> {
     vec![
-        ("long_sleeve_upper", GarmentType::LongSleeveUpper, sphere(0.3, [0.0, -0.3, 2.5], 48, 24)),
-        ("long_pants", GarmentType::LongPants, sphere(0.25, [0.0, 0.3, 2.5], 40, 20)),
+        (
+            "long_sleeve_upper",
+            GarmentType::LongSleeveUpper,
+            sphere(0.3, [0.0, -0.3, 2.5], 48, 24),
+        ),
+        (
+            "long_pants",
+            GarmentType::LongPants,
+            sphere(0.25, [0.0, 0.3, 2.5], 40, 20),
+        ),
     ]
 }
 
@@ -95,8 +103,16 @@ fn write_pair(root: &Path, frames: usize) {
             let path = root.join("gt/meshes").join(frame_entry_name(name, k));
             write_mesh(&path, &moved(&mesh.vertices, k), &mesh.faces);
         }
-        write_mesh(&root.join(format!("gt/canonical/{name}.obj")), &mesh.vertices, &mesh.faces);
-        write_mesh(&root.join(format!("result/canonical/{name}.obj")), &offset(&mesh), &mesh.faces);
+        write_mesh(
+            &root.join(format!("gt/canonical/{name}.obj")),
+            &mesh.vertices,
+            &mesh.faces,
+        );
+        write_mesh(
+            &root.join(format!("result/canonical/{name}.obj")),
+            &offset(&mesh),
+            &mesh.faces,
+        );
     }
     write_result_zip(root, &result_sequence(frames));
 }
@@ -114,7 +130,11 @@ fn options() -> EvalOptions {
     }
 }
 
-fn run(root: &Path, options: &EvalOptions, masks: Option<&dyn MaskSource>) -> Result<EvalReport, MetricsError> {
+fn run(
+    root: &Path,
+    options: &EvalOptions,
+    masks: Option<&dyn MaskSource>,
+) -> Result<EvalReport, MetricsError> {
     eval(&root.join("result"), &root.join("gt"), options, masks)
 }
 
@@ -147,10 +167,16 @@ fn a_one_centimetre_normal_offset_gives_cd_of_one_centimetre() {
     report.write_json(&path).unwrap();
     let back: EvalReport = serde_json::from_str(&fs::read_to_string(&path).unwrap()).unwrap();
     // serde_json parses floats to within an ulp, not always to the same bits.
-    assert_eq!((back.frames, back.evaluated_frames.clone()), (report.frames, report.evaluated_frames.clone()));
+    assert_eq!(
+        (back.frames, back.evaluated_frames.clone()),
+        (report.frames, report.evaluated_frames.clone())
+    );
     for (b, g) in back.garments.iter().zip(&report.garments) {
         assert_eq!(b.name, g.name);
-        assert!((b.cd_cm_mean - g.cd_cm_mean).abs() < 1e-12 && (b.ccv_cm_diff.unwrap() - g.ccv_cm_diff.unwrap()).abs() < 1e-12);
+        assert!(
+            (b.cd_cm_mean - g.cd_cm_mean).abs() < 1e-12
+                && (b.ccv_cm_diff.unwrap() - g.ccv_cm_diff.unwrap()).abs() < 1e-12
+        );
         assert_eq!(b.cd_cm_per_frame.len(), g.cd_cm_per_frame.len());
     }
     let json: serde_json::Value = serde_json::from_str(&report.to_json().unwrap()).unwrap();
@@ -180,7 +206,10 @@ fn an_unzipped_result_folder_gives_the_same_report_and_stride_picks_frames() {
     fs::remove_file(dir.path().join("result/meshes.zip")).unwrap();
     for g in result_sequence(5).garments {
         for (k, frame) in g.frames.iter().enumerate() {
-            let path = dir.path().join("result/meshes").join(frame_entry_name(&g.name, k));
+            let path = dir
+                .path()
+                .join("result/meshes")
+                .join(frame_entry_name(&g.name, k));
             write_mesh(&path, frame, &g.faces);
         }
     }
@@ -207,7 +236,10 @@ impl Labels {
         let masks = frames
             .iter()
             .map(|meshes| {
-                let views: Vec<_> = meshes.iter().map(|m| (m.vertices.as_slice(), m.faces.as_slice())).collect();
+                let views: Vec<_> = meshes
+                    .iter()
+                    .map(|m| (m.vertices.as_slice(), m.faces.as_slice()))
+                    .collect();
                 visible_silhouettes(&views, pinhole, size.0, size.1).unwrap()
             })
             .collect();
@@ -247,7 +279,12 @@ fn mask_iou_through_a_mask_source() {
     ordered.reverse();
     let frames = |f: &dyn Fn(&Mesh, usize) -> Vec<[f32; 3]>| -> Vec<Vec<Mesh>> {
         (0..3)
-            .map(|k| ordered.iter().map(|(_, _, m)| Mesh::new(f(m, k), m.faces.clone())).collect())
+            .map(|k| {
+                ordered
+                    .iter()
+                    .map(|(_, _, m)| Mesh::new(f(m, k), m.faces.clone()))
+                    .collect()
+            })
             .collect()
     };
     // Labels from the result itself: a perfect match.
@@ -256,7 +293,10 @@ fn mask_iou_through_a_mask_source() {
     for g in &report.garments {
         assert_eq!(g.iou_mean, Some(1.0), "{}", g.name);
     }
-    assert_eq!(report.garments[0].iou_per_frame, Some(vec![Some(1.0), None, Some(1.0)]));
+    assert_eq!(
+        report.garments[0].iou_per_frame,
+        Some(vec![Some(1.0), None, Some(1.0)])
+    );
     // Labels from the truth, 1 cm smaller in radius (25-30 cm): the IoU drops by about 2 * 1/27.
     let truth = Labels::from_meshes(&names, &frames(&|m, k| moved(&m.vertices, k)), (256, 256));
     let report = run(dir.path(), &options(), Some(&truth)).unwrap();
@@ -264,7 +304,11 @@ fn mask_iou_through_a_mask_source() {
         let iou = g.iou_mean.unwrap();
         assert!(iou > 0.9 && iou < 0.97, "{}: {iou}", g.name);
     }
-    assert!(report.to_string().contains(&format!("{:.3}", report.garments[1].iou_mean.unwrap())));
+    assert!(
+        report
+            .to_string()
+            .contains(&format!("{:.3}", report.garments[1].iou_mean.unwrap()))
+    );
     // A label mask of the wrong size is an error naming the frame and garment.
     let wrong = Labels {
         size: (256, 255),
@@ -283,20 +327,32 @@ fn missing_frames_and_garments_are_errors_naming_the_file() {
     write_result_zip(dir.path(), &seq);
     let err = run(dir.path(), &options(), None).unwrap_err();
     assert!(matches!(err, MetricsError::MissingFile { .. }));
-    assert!(err.to_string().contains("meshes.zip:long_pants_000003.obj"), "{err}");
+    assert!(
+        err.to_string().contains("meshes.zip:long_pants_000003.obj"),
+        "{err}"
+    );
     // A result garment the truth does not have.
     seq = result_sequence(4);
     seq.garments[1].name = "skirt".into();
     write_result_zip(dir.path(), &seq);
     let err = run(dir.path(), &options(), None).unwrap_err().to_string();
-    assert!(err.contains("skirt_000000.obj") && err.contains("no ground-truth"), "{err}");
+    assert!(
+        err.contains("skirt_000000.obj") && err.contains("no ground-truth"),
+        "{err}"
+    );
     // A gap in the truth.
     write_result_zip(dir.path(), &result_sequence(4));
     fs::remove_file(dir.path().join("gt/meshes/long_pants_000002.obj")).unwrap();
     let err = run(dir.path(), &options(), None).unwrap_err().to_string();
     assert!(err.contains("gt/meshes/long_pants_000002.obj"), "{err}");
     // No meshes at all.
-    let err = eval(&dir.path().join("nowhere"), &dir.path().join("gt"), &options(), None).unwrap_err();
+    let err = eval(
+        &dir.path().join("nowhere"),
+        &dir.path().join("gt"),
+        &options(),
+        None,
+    )
+    .unwrap_err();
     assert!(matches!(err, MetricsError::NoMeshes { .. }), "{err}");
 }
 
@@ -307,7 +363,10 @@ fn a_corrupt_obj_names_its_file_and_line() {
     let path = dir.path().join("gt/meshes/long_sleeve_upper_000001.obj");
     fs::write(&path, "v 0 0 0\nv 1 0 0\nv 0 x 0\nf 1 2 3\n").unwrap();
     let err = run(dir.path(), &options(), None).unwrap_err().to_string();
-    assert!(err.contains("long_sleeve_upper_000001.obj") && err.contains("line 3"), "{err}");
+    assert!(
+        err.contains("long_sleeve_upper_000001.obj") && err.contains("line 3"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -39,6 +39,13 @@ struct Level {
     reach: f32,
 }
 
+#[derive(Default)]
+struct LevelParts {
+    centroids: Vec<[f32; 3]>,
+    triangles: Vec<u32>,
+    reach: f32,
+}
+
 impl SurfaceDistance {
     pub fn new(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<Self, MetricsError> {
         check_mesh(vertices, faces)?;
@@ -60,21 +67,22 @@ impl SurfaceDistance {
         let median = *sorted.select_nth_unstable_by(mid, f32::total_cmp).1;
         let largest = radius.iter().copied().fold(0.0, f32::max);
         let base = median.max(largest * 1e-6).max(f32::MIN_POSITIVE);
-        let mut groups: BTreeMap<u32, (Vec<[f32; 3]>, Vec<u32>, f32)> = BTreeMap::new();
+        // Per level: centroids, their triangles, the largest radius.
+        let mut groups: BTreeMap<u32, LevelParts> = BTreeMap::new();
         for (i, (&c, &r)) in centroids.iter().zip(&radius).enumerate() {
             let level = (r / base).max(1.0).log2().floor() as u32;
             let g = groups.entry(level).or_default();
-            g.0.push(c);
-            g.1.push(i as u32);
-            g.2 = g.2.max(r);
+            g.centroids.push(c);
+            g.triangles.push(i as u32);
+            g.reach = g.reach.max(r);
         }
         let levels = groups
             .into_values()
-            .map(|(points, triangles, reach)| Level {
+            .map(|g| Level {
                 // Searches span about 2 * reach each side; cells of that order keep them to a few cells.
-                grid: PointGrid::new(&points, Some((3.0 * reach).max(1e-6))),
-                triangles,
-                reach,
+                grid: PointGrid::new(&g.centroids, Some((3.0 * g.reach).max(1e-6))),
+                triangles: g.triangles,
+                reach: g.reach,
             })
             .collect();
         Ok(Self {

@@ -26,6 +26,7 @@ use super::temporal::{accel_per_triple, ccv_per_pair, compare_ccv, mean};
 use super::{Chamfer, MetricsError};
 use crate::export::{frame_entry_name, read_obj};
 use crate::geometry::Mesh;
+use crate::render::MeshView;
 
 /// What to evaluate and how finely.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -144,7 +145,7 @@ impl EvalReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{} frames, CD on {} (every {}), {} samples per surface; distances in cm, res = result, gt = truth",
+            "{} frames, CD on {} (every {}), {} samples per surface; cm; res = result, gt = truth",
             self.frames,
             self.evaluated_frames.len(),
             self.frame_stride,
@@ -199,6 +200,12 @@ enum Source {
 struct Store {
     source: Source,
     entries: BTreeMap<String, BTreeSet<usize>>,
+}
+
+/// The values, or the error of the earliest item: parallel collects of `Result` return whichever error a
+/// thread met first, and reports should name the same file on every run.
+fn in_order<T>(items: Vec<Result<T, MetricsError>>) -> Result<Vec<T>, MetricsError> {
+    items.into_iter().collect()
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> MetricsError + '_ {
@@ -303,18 +310,22 @@ impl Store {
                     })?;
                     raw.push((bytes, file));
                 }
-                raw.par_iter()
-                    .map(|(bytes, file)| parse(bytes, file.clone()))
-                    .collect()
+                in_order(
+                    raw.par_iter()
+                        .map(|(bytes, file)| parse(bytes, file.clone()))
+                        .collect(),
+                )
             }
-            Source::Dir(dir) => names
-                .par_iter()
-                .map(|name| {
-                    let path = dir.join(name);
-                    let bytes = std::fs::read(&path).map_err(io_error(&path))?;
-                    parse(&bytes, path.display().to_string())
-                })
-                .collect(),
+            Source::Dir(dir) => in_order(
+                names
+                    .par_iter()
+                    .map(|name| {
+                        let path = dir.join(name);
+                        let bytes = std::fs::read(&path).map_err(io_error(&path))?;
+                        parse(&bytes, path.display().to_string())
+                    })
+                    .collect(),
+            ),
         }
     }
 
@@ -449,12 +460,12 @@ fn mask_ious(
     results: &[Track],
     frames: &[usize],
 ) -> Result<Vec<Vec<Option<f64>>>, MetricsError> {
-    let per_frame: Vec<Vec<Option<f64>>> = frames
+    let per_frame: Vec<Result<Vec<Option<f64>>, MetricsError>> = frames
         .par_iter()
         .map(|&k| {
             let (width, height) = source.image_size(k);
             let occluders = source.occluders(k);
-            let mut meshes: Vec<(&[[f32; 3]], &[[u32; 3]])> = results
+            let mut meshes: Vec<MeshView<'_>> = results
                 .iter()
                 .map(|t| (t.frames[k].as_slice(), t.faces.as_slice()))
                 .collect();
@@ -489,7 +500,8 @@ fn mask_ious(
                 })
                 .collect()
         })
-        .collect::<Result<_, _>>()?;
+        .collect::<Vec<_>>();
+    let per_frame = in_order(per_frame)?;
     Ok((0..names.len())
         .map(|g| per_frame.iter().map(|row| row[g]).collect())
         .collect())
@@ -536,7 +548,7 @@ pub fn eval(
                 }
             })
         };
-        let per_frame: Vec<Chamfer> = evaluated
+        let per_frame: Vec<Result<Chamfer, MetricsError>> = evaluated
             .par_iter()
             .map(|&k| {
                 let (r, t) = rayon::join(
@@ -545,7 +557,8 @@ pub fn eval(
                 );
                 Ok(chamfer_prepared(&r?, &t?))
             })
-            .collect::<Result<_, MetricsError>>()?;
+            .collect::<Vec<_>>();
+        let per_frame = in_order(per_frame)?;
         let series = |f: fn(&Chamfer) -> f64| per_frame.iter().map(f).collect::<Vec<f64>>();
         let cd_cm_per_frame = series(|c| c.cd_cm);
         let cd_cm_canonical = canonical_cd(result, truth, name, options.samples, options.seed ^ g as u64)?;

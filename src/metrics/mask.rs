@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::MetricsError;
-use crate::render::{RasterOptions, rasterize_many};
+use crate::render::{MeshView, RasterOptions, rasterize_many};
 
 /// `|a ∩ b| / |a ∪ b|` of two row-major masks of the same size; 1 when both are empty (they agree).
 pub fn iou(a: &[bool], b: &[bool]) -> Result<f64, MetricsError> {
@@ -45,7 +45,7 @@ where
         .iter()
         .map(|(v, _)| v.as_ref().par_iter().map(|&p| project(p)).collect())
         .collect();
-    let views: Vec<(&[[f32; 3]], &[[u32; 3]])> = screen
+    let views: Vec<MeshView<'_>> = screen
         .iter()
         .zip(meshes)
         .map(|(s, (_, f))| (s.as_slice(), f.as_ref()))

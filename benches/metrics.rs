@@ -1,0 +1,108 @@
+//! Metric timings on this machine: Chamfer distance of two 10k-vertex meshes with 10k samples each, and
+//! CCV/accel of a 10k-vertex, 100-frame sequence, in 2- and 1-thread pools. `cargo bench --bench metrics`.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use recmv::geometry::Mesh;
+use recmv::metrics::{
+    ChamferOptions, PreparedSurface, accel_per_triple, ccv_per_pair, chamfer, chamfer_prepared,
+};
+
+/// A closed UV sphere of `seg * (rings - 1) + 2` vertices; `bump` adds a wave of that amplitude (metres)
+/// so the two surfaces are not simply concentric.
+fn sphere(r: f64, seg: usize, rings: usize, bump: f64) -> Mesh {
+    let point = |th: f64, ph: f64| {
+        let rr = r + bump * (3.0 * ph).sin() * (4.0 * th).cos();
+        [
+            rr * th.sin() * ph.cos(),
+            -rr * th.cos(),
+            2.5 + rr * th.sin() * ph.sin(),
+        ]
+        .map(|c| c as f32)
+    };
+    let mut v = vec![point(0.0, 0.0)];
+    for j in 1..rings {
+        let th = std::f64::consts::PI * j as f64 / rings as f64;
+        for i in 0..seg {
+            v.push(point(th, std::f64::consts::TAU * i as f64 / seg as f64));
+        }
+    }
+    v.push(point(std::f64::consts::PI, 0.0));
+    let top = (v.len() - 1) as u32;
+    let at = |j: usize, i: usize| (1 + (j - 1) * seg + i % seg) as u32;
+    let mut f = Vec::new();
+    for i in 0..seg {
+        f.push([0, at(1, i + 1), at(1, i)]);
+        f.push([top, at(rings - 1, i), at(rings - 1, i + 1)]);
+    }
+    for j in 1..rings - 1 {
+        for i in 0..seg {
+            f.push([at(j, i), at(j, i + 1), at(j + 1, i + 1)]);
+            f.push([at(j, i), at(j + 1, i + 1), at(j + 1, i)]);
+        }
+    }
+    Mesh::new(v, f)
+}
+
+/// Median wall time in ms of `f` over `runs` runs after two warm-up runs.
+fn median_ms<T>(runs: usize, mut f: impl FnMut() -> T) -> f64 {
+    let mut times: Vec<f64> = (0..runs + 2)
+        .map(|_| {
+            let t = Instant::now();
+            black_box(f());
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.drain(..2);
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+fn main() {
+    // 10 002 vertices and 20 000 triangles each; the second is 1 cm larger with a 2 cm wave on it.
+    let a = sphere(0.3, 125, 81, 0.0);
+    let b = sphere(0.31, 125, 81, 0.02);
+    let opts = ChamferOptions::default();
+    let frames: Vec<Vec<[f32; 3]>> = (0..100)
+        .map(|k| {
+            a.vertices
+                .iter()
+                .map(|p| [p[0] + 0.001 * k as f32, p[1], p[2]])
+                .collect()
+        })
+        .collect();
+    for threads in [2, 1] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        pool.install(|| {
+            let cd = chamfer(&a, &b, &opts).expect("valid meshes");
+            let total = median_ms(15, || chamfer(&a, &b, &opts).expect("valid meshes"));
+            let prepare = median_ms(15, || {
+                PreparedSurface::new(&a.vertices, &a.faces, opts.samples, 1)
+            });
+            let (pa, pb) = (
+                PreparedSurface::new(&a.vertices, &a.faces, opts.samples, 1).expect("valid"),
+                PreparedSurface::new(&b.vertices, &b.faces, opts.samples, 2).expect("valid"),
+            );
+            let query = median_ms(15, || chamfer_prepared(&pa, &pb));
+            println!(
+                "chamfer {}+{} verts, {} samples each, {threads} thread(s): median {total:7.2} ms \
+                 (prepare one surface {prepare:6.2} ms, queries both ways {query:6.2} ms), CD {:.4} cm",
+                a.vertices.len(),
+                b.vertices.len(),
+                opts.samples,
+                cd.cd_cm
+            );
+            let ccv = median_ms(15, || ccv_per_pair(&frames).expect("one topology"));
+            let accel = median_ms(15, || accel_per_triple(&frames).expect("one topology"));
+            println!(
+                "ccv / accel {} verts x {} frames, {threads} thread(s): median {ccv:6.2} / {accel:6.2} ms",
+                a.vertices.len(),
+                frames.len()
+            );
+        });
+    }
+}
