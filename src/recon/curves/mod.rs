@@ -3,5 +3,6 @@
 
 pub mod fit;
 pub mod model;
+pub mod stage;
 
 pub use model::{CURVE_POINTS, Curve3d, Rigid, resample_closed};

@@ -1,0 +1,371 @@
+//! The curve stages of the pipeline: 3D curves from the templates, surface-aware visibility per keyframe,
+//! rigid then non-rigid fitting to the 2D visible curves, and curve-aware Laplacian alignment of templates.
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::fit::{CurveObservation, FitLosses, FitOptions, Keyframe, fit_nonrigid, fit_rigid};
+use super::model::{CURVE_POINTS, Curve3d, resample_closed};
+use crate::body::{BodyModel, ShapedBody, SkinningField, SkinningTransforms};
+use crate::camera::Camera;
+use crate::garment::{CurveName, GarmentType, Template};
+use crate::geometry::PointGrid;
+use crate::geometry::laplacian::{HandleOptions, deform_with_handles};
+use crate::render::{DepthSampling, RasterOptions, point_visible_with, rasterize_many};
+
+/// The 2D visible pieces of each feature curve in one frame: polylines in pixels.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FrameCurves {
+    pub frame: usize,
+    pub curves: Vec<(CurveName, Vec<Vec<[f32; 2]>>)>,
+}
+
+impl FrameCurves {
+    pub fn get(&self, name: CurveName) -> Option<&[Vec<[f32; 2]>]> {
+        self.curves
+            .iter()
+            .find(|(c, _)| *c == name)
+            .map(|(_, p)| p.as_slice())
+    }
+}
+
+/// Visibility tolerances (metres): a curve point may sit this far behind the body's or the garments'
+/// nearest surface and still count as seen, since it lies on the garment's own boundary.
+const BODY_TOLERANCE: f32 = 0.01;
+const GARMENT_TOLERANCE: f32 = 0.015;
+/// Target sampling along 2D polylines, pixels.
+const TARGET_SPACING: f32 = 2.0;
+
+/// What the curve stages produced, and how well the curves explain the images.
+#[derive(Debug, Clone)]
+pub struct CurveFit {
+    pub curves: Vec<Curve3d>,
+    pub templates: Vec<Template>,
+    pub per_curve: Vec<CurveReport>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CurveReport {
+    pub garment: GarmentType,
+    pub curve: CurveName,
+    pub keyframes_seen: usize,
+    pub rigid: FitLosses,
+    pub nonrigid: FitLosses,
+}
+
+/// Everything the curve stages need about the subject and the video.
+pub struct CurveContext<'a> {
+    pub body: &'a BodyModel,
+    pub shaped: &'a ShapedBody,
+    pub field: &'a SkinningField,
+    pub camera: &'a Camera,
+    pub image_size: [u32; 2],
+    /// Per frame: SMPL pose and translation.
+    pub poses: Vec<([f32; 72], [f32; 3])>,
+}
+
+/// Which 2D curve observes a garment's curve. The shared `upper_bottom` belongs to the upper garment when
+/// there is one: under it, a bottom garment's waist is hidden.
+pub fn observed_name(garment: GarmentType, curve: CurveName, outfit: &[GarmentType]) -> Option<CurveName> {
+    let has_upper = outfit.iter().any(|g| !g.is_bottom());
+    if curve == CurveName::UpperBottom && garment.is_bottom() && has_upper {
+        None
+    } else {
+        Some(curve)
+    }
+}
+
+/// Initial 3D curves: every template loop, resampled.
+pub fn curves_from_templates(templates: &[Template]) -> Vec<Curve3d> {
+    templates
+        .iter()
+        .flat_map(|t| {
+            t.curves.iter().map(move |(name, lp)| {
+                let pts: Vec<[f32; 3]> = lp.iter().map(|&v| t.mesh.vertices[v as usize]).collect();
+                Curve3d::from_loop(t.garment_type, *name, &pts, CURVE_POINTS)
+            })
+        })
+        .collect()
+}
+
+/// Densely sampled targets of one curve in one frame.
+fn targets(polylines: &[Vec<[f32; 2]>]) -> Vec<[f64; 2]> {
+    let mut out = Vec::new();
+    for line in polylines {
+        for w in line.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+            let steps = (len / TARGET_SPACING).ceil().max(1.0) as usize;
+            for s in 0..steps {
+                let t = s as f32 / steps as f32;
+                out.push([
+                    (a[0] + (b[0] - a[0]) * t) as f64,
+                    (a[1] + (b[1] - a[1]) * t) as f64,
+                ]);
+            }
+        }
+        if let Some(last) = line.last() {
+            out.push([last[0] as f64, last[1] as f64]);
+        }
+    }
+    out
+}
+
+/// Builds the keyframes' observations: targets per curve and the surface-aware visibility of every curve
+/// point (in front of the posed body, and in front of the posed garments, each within its tolerance).
+pub fn observe(
+    ctx: &CurveContext,
+    curves: &[Curve3d],
+    templates: &[Template],
+    frames: &[FrameCurves],
+    outfit: &[GarmentType],
+) -> Vec<Keyframe> {
+    let [w, h] = ctx.image_size;
+    let (w, h) = (w as usize, h as usize);
+    let template_weights: Vec<Vec<[f32; 24]>> = templates
+        .iter()
+        .map(|t| t.mesh.vertices.iter().map(|p| ctx.field.weights_at(*p)).collect())
+        .collect();
+    frames
+        .par_iter()
+        .filter(|fc| fc.frame < ctx.poses.len())
+        .map(|fc| {
+            let (pose, trans) = ctx.poses[fc.frame];
+            let (_, skinning, _) = ctx.body.joint_transforms(&ctx.shaped.joints, &pose, trans);
+            let project = |p: [f32; 3]| {
+                let ([u, v], z) = ctx.camera.project_with_depth(p);
+                [u, v, z]
+            };
+            let body_screen: Vec<[f32; 3]> = ctx
+                .shaped
+                .vertices
+                .iter()
+                .zip(&ctx.body.weights)
+                .map(|(p, wt)| project(skinning.apply(wt, *p)))
+                .collect();
+            let garment_screen: Vec<Vec<[f32; 3]>> = templates
+                .iter()
+                .zip(&template_weights)
+                .map(|(t, wt)| {
+                    t.mesh
+                        .vertices
+                        .iter()
+                        .zip(wt)
+                        .map(|(p, w)| project(skinning.apply(w, *p)))
+                        .collect()
+                })
+                .collect();
+            let opts = RasterOptions {
+                parallel: false,
+                ..Default::default()
+            };
+            let body_raster = rasterize_many(&[(&body_screen, &ctx.body.faces)], w, h, &opts).ok();
+            let garment_meshes: Vec<(&[[f32; 3]], &[[u32; 3]])> = garment_screen
+                .iter()
+                .zip(templates)
+                .map(|(s, t)| (s.as_slice(), t.mesh.faces.as_slice()))
+                .collect();
+            let garment_raster = rasterize_many(&garment_meshes, w, h, &opts).ok();
+            let observations = curves
+                .iter()
+                .map(|c| {
+                    let name = observed_name(c.garment, c.name, outfit)?;
+                    let polylines = fc.get(name)?;
+                    let t = targets(polylines);
+                    if t.is_empty() {
+                        return None;
+                    }
+                    let visible = c
+                        .points()
+                        .iter()
+                        .map(|p| {
+                            let pf = p.map(|x| x as f32);
+                            let s = project(skinning.apply(&ctx.field.weights_at(pf), pf));
+                            let seen = |r: &Option<crate::render::Raster>, tol: f32| {
+                                r.as_ref()
+                                    .is_some_and(|r| point_visible_with(r, s, tol, DepthSampling::Nearest))
+                            };
+                            seen(&body_raster, BODY_TOLERANCE) && seen(&garment_raster, GARMENT_TOLERANCE)
+                        })
+                        .collect();
+                    Some(CurveObservation { targets: t, visible })
+                })
+                .collect();
+            Keyframe {
+                frame: fc.frame,
+                skinning,
+                observations,
+            }
+        })
+        .collect()
+}
+
+/// Moves each template so its curve loops land on the curves (Laplacian handle deformation).
+pub fn align_templates(templates: &[Template], curves: &[Curve3d]) -> Vec<Template> {
+    templates
+        .par_iter()
+        .map(|t| {
+            let mut handles = Vec::new();
+            for (name, lp) in &t.curves {
+                let Some(curve) = curves
+                    .iter()
+                    .find(|c| c.garment == t.garment_type && c.name == *name)
+                else {
+                    continue;
+                };
+                let pts: Vec<[f32; 3]> = lp.iter().map(|&v| t.mesh.vertices[v as usize]).collect();
+                let m = pts.len();
+                let seg: Vec<f64> = (0..m)
+                    .map(|i| {
+                        let (a, b) = (pts[i], pts[(i + 1) % m]);
+                        (((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)) as f64)
+                            .sqrt()
+                    })
+                    .collect();
+                let total: f64 = seg.iter().sum::<f64>().max(1e-12);
+                let mut walked = 0.0;
+                for (k, &v) in lp.iter().enumerate() {
+                    let target = curve.at_fraction(walked / total);
+                    handles.push((v, target.map(|x| x as f32)));
+                    walked += seg[k];
+                }
+            }
+            let deformed = deform_with_handles(&t.mesh, &handles, &HandleOptions::default());
+            let mut out = t.clone();
+            out.mesh.vertices = deformed.vertices;
+            out
+        })
+        .collect()
+}
+
+/// Points to pull curves onto: the garment's vertices, edge midpoints and face centroids.
+fn surface_samples(t: &Template) -> PointGrid {
+    let v = &t.mesh.vertices;
+    let mut pts = v.clone();
+    for f in &t.mesh.faces {
+        let [a, b, c] = f.map(|i| v[i as usize]);
+        pts.push([
+            (a[0] + b[0] + c[0]) / 3.0,
+            (a[1] + b[1] + c[1]) / 3.0,
+            (a[2] + b[2] + c[2]) / 3.0,
+        ]);
+        pts.push([(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0, (a[2] + b[2]) / 2.0]);
+    }
+    PointGrid::new(&pts, None)
+}
+
+/// Runs the rigid and non-rigid curve fits and the alignment. `progress(fraction, losses)` is called as
+/// curves finish; `cancelled()` stops early (the caller turns that into a cancelled run).
+pub fn fit_curves(
+    ctx: &CurveContext,
+    templates: &[Template],
+    frames: &[FrameCurves],
+    options: &FitOptions,
+    progress: &dyn Fn(f64, &[(String, f64)]),
+    cancelled: &dyn Fn() -> bool,
+) -> CurveFit {
+    let outfit: Vec<GarmentType> = templates.iter().map(|t| t.garment_type).collect();
+    let mut curves = curves_from_templates(templates);
+    let total = (curves.len() * 2).max(1) as f64;
+    let keyframes = observe(ctx, &curves, templates, frames, &outfit);
+    let mut rigid_losses = Vec::with_capacity(curves.len());
+    for i in 0..curves.len() {
+        let (rigid, losses) = fit_rigid(
+            &curves[i], i, &keyframes, ctx.field, ctx.camera, options, cancelled,
+        );
+        curves[i].apply_rigid(&rigid);
+        rigid_losses.push(losses);
+        progress(
+            (i + 1) as f64 / total,
+            &[(format!("{}_rigid_px", curves[i].name), losses.reprojection_px)],
+        );
+    }
+    let mut aligned = align_templates(templates, &curves);
+    let keyframes = observe(ctx, &curves, &aligned, frames, &outfit);
+    let surfaces: Vec<PointGrid> = aligned.iter().map(surface_samples).collect();
+    let mut nonrigid_losses = Vec::with_capacity(curves.len());
+    let n = curves.len();
+    for i in 0..n {
+        let g = outfit.iter().position(|&g| g == curves[i].garment).unwrap_or(0);
+        let losses = fit_nonrigid(
+            &mut curves[i],
+            i,
+            &keyframes,
+            ctx.field,
+            ctx.camera,
+            &surfaces[g],
+            options,
+            cancelled,
+        );
+        nonrigid_losses.push(losses);
+        progress(
+            (n + i + 1) as f64 / total,
+            &[(format!("{}_px", curves[i].name), losses.reprojection_px)],
+        );
+    }
+    aligned = align_templates(templates, &curves);
+    let per_curve = curves
+        .iter()
+        .enumerate()
+        .map(|(i, c)| CurveReport {
+            garment: c.garment,
+            curve: c.name,
+            keyframes_seen: keyframes
+                .iter()
+                .filter(|k| {
+                    k.observations[i]
+                        .as_ref()
+                        .is_some_and(|o| o.visible.iter().any(|v| *v))
+                })
+                .count(),
+            rigid: rigid_losses[i],
+            nonrigid: nonrigid_losses[i],
+        })
+        .collect();
+    CurveFit {
+        curves,
+        templates: aligned,
+        per_curve,
+    }
+}
+
+/// Posed canonical curve points (for reports and tests): curve points skinned with `skinning`.
+pub fn pose_curve(curve: &Curve3d, field: &SkinningField, skinning: &SkinningTransforms) -> Vec<[f32; 3]> {
+    curve
+        .points()
+        .iter()
+        .map(|p| p.map(|x| x as f32))
+        .map(|p| skinning.apply(&field.weights_at(p), p))
+        .collect()
+}
+
+/// Mean distance (metres) from each point of `a` to the closed polyline `b` (point-to-segment), f64.
+pub fn mean_distance_to_loop(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    let n = b.len();
+    if a.is_empty() || n < 2 {
+        return f64::INFINITY;
+    }
+    let dist = |p: [f64; 3]| -> f64 {
+        (0..n)
+            .map(|i| {
+                let (s, e) = (b[i], b[(i + 1) % n]);
+                let d = [e[0] - s[0], e[1] - s[1], e[2] - s[2]];
+                let len2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let t = if len2 > 0.0 {
+                    (((p[0] - s[0]) * d[0] + (p[1] - s[1]) * d[1] + (p[2] - s[2]) * d[2]) / len2)
+                        .clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let q = [s[0] + d[0] * t, s[1] + d[1] * t, s[2] + d[2] * t];
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    a.iter().map(|p| dist(*p)).sum::<f64>() / a.len() as f64
+}
+
+/// A closed loop resampled to `n` points, as f64 (for error measures against true curves).
+pub fn loop_points(points: &[[f32; 3]], n: usize) -> Vec<[f64; 3]> {
+    resample_closed(points, n)
+}
