@@ -98,9 +98,9 @@ fn fitting_recovers_moved_curves_from_their_projections() {
                 runs.push(current);
             }
             let runs: Vec<_> = runs.into_iter().filter(|r| r.len() > 2).collect();
-            if !runs.is_empty()
-                && !(c.garment == GarmentType::LongPants && c.name == recmv::garment::CurveName::UpperBottom)
-            {
+            let hidden_waist =
+                c.garment == GarmentType::LongPants && c.name == recmv::garment::CurveName::UpperBottom;
+            if !runs.is_empty() && !hidden_waist {
                 curves.push((c.name, runs));
             }
         }

@@ -29,6 +29,9 @@ impl FrameCurves {
     }
 }
 
+/// A loss value with its name, as progress events carry them.
+pub type NamedLoss = (String, f64);
+
 /// Visibility tolerances (metres): a curve point may sit this far behind the body's or the garments'
 /// nearest surface and still count as seen, since it lies on the garment's own boundary.
 const BODY_TOLERANCE: f32 = 0.01;
@@ -160,7 +163,7 @@ pub fn observe(
                 ..Default::default()
             };
             let body_raster = rasterize_many(&[(&body_screen, &ctx.body.faces)], w, h, &opts).ok();
-            let garment_meshes: Vec<(&[[f32; 3]], &[[u32; 3]])> = garment_screen
+            let garment_meshes: Vec<crate::render::MeshView> = garment_screen
                 .iter()
                 .zip(templates)
                 .map(|(s, t)| (s.as_slice(), t.mesh.faces.as_slice()))
@@ -261,7 +264,7 @@ pub fn fit_curves(
     templates: &[Template],
     frames: &[FrameCurves],
     options: &FitOptions,
-    progress: &dyn Fn(f64, &[(String, f64)]),
+    progress: &dyn Fn(f64, &[NamedLoss]),
     cancelled: &dyn Fn() -> bool,
 ) -> CurveFit {
     let outfit: Vec<GarmentType> = templates.iter().map(|t| t.garment_type).collect();
