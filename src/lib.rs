@@ -13,3 +13,4 @@ pub mod geometry;
 pub mod npy;
 pub mod recon;
 pub mod render;
+pub mod synth;
