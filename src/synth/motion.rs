@@ -141,6 +141,8 @@ pub(crate) fn frames(motion: Motion, count: usize, fps: f64, rng: &mut Rng) -> V
             let turn = rng.range(0.9, 1.4) as f64 * if rng.unit() < 0.5 { 1.0 } else { -1.0 };
             let speed = rng.range(0.2, 0.3) as f64;
             let duration = (count.max(2) - 1) as f64 / fps;
+            // Short captures turn less, so the turning speed stays a walker's.
+            let turn = turn * (duration / 2.5).min(1.0);
             let mut position = [0.0f64; 3];
             let mut out = Vec::with_capacity(count);
             for i in 0..count {
@@ -192,8 +194,8 @@ pub(crate) fn frames(motion: Motion, count: usize, fps: f64, rng: &mut Rng) -> V
             let phase0 = rng.range(0.0, std::f32::consts::TAU) as f64;
             let raise = rng.range(0.6, 0.9) as f64;
             let twist = rng.range(0.12, 0.18) as f64;
-            let turn = rng.range(0.6, 1.0) as f64;
             let duration = (count.max(2) - 1) as f64 / fps;
+            let turn = rng.range(0.6, 1.0) as f64 * (duration / 2.5).min(1.0);
             (0..count)
                 .map(|i| {
                     let time = i as f64 / fps;
@@ -260,7 +262,7 @@ pub struct Swing {
 const SWING_HZ: f64 = 1.3;
 const SWING_DAMPING: f64 = 0.3;
 /// Twist target per rad/s of yaw rate, and offset target per m/s² of acceleration.
-const TWIST_GAIN: f64 = 0.12;
+const TWIST_GAIN: f64 = 0.06;
 const OFFSET_GAIN: f64 = 0.05;
 
 pub(crate) fn swing(yaw: &[f64], trans: &[[f64; 3]], fps: f64) -> Vec<Swing> {
@@ -289,7 +291,7 @@ pub(crate) fn swing(yaw: &[f64], trans: &[[f64; 3]], fps: f64) -> Vec<Swing> {
     let target = |i: usize| -> [f64; 3] {
         let a = accel(i);
         [
-            (-TWIST_GAIN * rate(i)).clamp(-0.35, 0.35),
+            (-TWIST_GAIN * rate(i)).clamp(-0.3, 0.3),
             (-OFFSET_GAIN * a[0]).clamp(-0.08, 0.08),
             (-OFFSET_GAIN * a[1]).clamp(-0.08, 0.08),
         ]
