@@ -14,8 +14,16 @@ fn main() {
         .build()
         .expect("a 2-thread pool");
     for (garments, motion, noise) in [
-        (vec![GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate, 0),
-        (vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt], Motion::Walk, 2),
+        (
+            vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+            Motion::Rotate,
+            0,
+        ),
+        (
+            vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt],
+            Motion::Walk,
+            2,
+        ),
     ] {
         let opts = SynthOptions {
             garments: garments.clone(),

@@ -42,24 +42,39 @@ fn bundle_loads_with_true_numbers_and_gt_is_complete_and_reproducible() {
     let capture = load(a.path(), &Limits::default()).unwrap();
     assert_eq!(capture.frames.len(), 6);
     assert_eq!(capture.image_size, [128, 128]);
-    assert_eq!(capture.garments, vec![GarmentType::LongSleeveUpper, GarmentType::LongPants]);
+    assert_eq!(
+        capture.garments,
+        vec![GarmentType::LongSleeveUpper, GarmentType::LongPants]
+    );
     assert_eq!(capture.body.betas, synth.truth.betas);
     let mut labels = HashSet::new();
     for (i, f) in capture.frames.iter().enumerate() {
         assert_eq!(f.image.dimensions(), (128, 128));
-        assert_eq!(f.pose.to_vec(), synth.truth.frames[i].pose, "frame {i}: noise 0 writes the true pose");
+        assert_eq!(
+            f.pose.to_vec(),
+            synth.truth.frames[i].pose,
+            "frame {i}: noise 0 writes the true pose"
+        );
         assert_eq!(f.trans, synth.truth.frames[i].trans);
         labels.extend(f.parsing.as_raw().iter().copied());
         // The mask is exactly the labelled foreground.
         let mask = f.mask.as_ref().unwrap();
-        assert!(mask.as_raw().iter().zip(f.parsing.as_raw()).all(|(&m, &l)| (m > 0) == (l > 0)));
+        assert!(
+            mask.as_raw()
+                .iter()
+                .zip(f.parsing.as_raw())
+                .all(|(&m, &l)| (m > 0) == (l > 0))
+        );
     }
     // Background, hair, upper-clothes, pants, shoes, face, arms; every label valid ATR.
     for l in [0u8, 2, 4, 6, 11, 14, 15] {
         assert!(labels.contains(&l), "label {l} missing from {labels:?}");
     }
     assert!(labels.iter().all(|&l| l <= 17));
-    assert!(!labels.contains(&5) && !labels.contains(&7), "no skirt or dress worn");
+    assert!(
+        !labels.contains(&5) && !labels.contains(&7),
+        "no skirt or dress worn"
+    );
 
     for g in ["long_sleeve_upper", "long_pants"] {
         let canonical = read_obj(&read(a.path(), &format!("gt/canonical/{g}.obj"))[..]).unwrap();
@@ -94,10 +109,22 @@ fn bundle_loads_with_true_numbers_and_gt_is_complete_and_reproducible() {
         "gt/curves2d/000001.json",
         "gt/truth.json",
     ] {
-        assert_eq!(read(a.path(), file), read(b.path(), file), "{file} differs for the same seed");
+        assert_eq!(
+            read(a.path(), file),
+            read(b.path(), file),
+            "{file} differs for the same seed"
+        );
     }
-    for file in ["capture.json", "frames/000002.png", "gt/meshes/long_pants_000003.obj"] {
-        assert_ne!(read(a.path(), file), read(c.path(), file), "{file} equal for different seeds");
+    for file in [
+        "capture.json",
+        "frames/000002.png",
+        "gt/meshes/long_pants_000003.obj",
+    ] {
+        assert_ne!(
+            read(a.path(), file),
+            read(c.path(), file),
+            "{file} equal for different seeds"
+        );
     }
 }
 
@@ -131,16 +158,25 @@ fn a_rotate_capture_turns_the_root_once_around() {
         assert!((d.abs() - std::f64::consts::TAU / 8.0).abs() < 1e-3, "{d}");
         total += d;
     }
-    assert!((total.abs().to_degrees() - 360.0).abs() < 0.1, "{}", total.to_degrees());
+    assert!(
+        (total.abs().to_degrees() - 360.0).abs() < 0.1,
+        "{}",
+        total.to_degrees()
+    );
     // A-pose: the arms hang 50-60 degrees below the T-pose's horizontal, and only the root turns.
     for f in &synth.capture.frames {
         let l_shoulder = 16 * 3 + 2;
-        assert!((-60.5..=-49.5).contains(&f.pose[l_shoulder].to_degrees()), "{}", f.pose[l_shoulder]);
+        assert!(
+            (-60.5..=-49.5).contains(&f.pose[l_shoulder].to_degrees()),
+            "{}",
+            f.pose[l_shoulder]
+        );
         assert_eq!(f.pose[3..], synth.capture.frames[0].pose[3..]);
         assert_eq!(f.trans, synth.capture.frames[0].trans);
     }
     // The person stands 2.5-3 m away, whole body in view.
-    let z = synth.frames[0].body_vertices.iter().map(|p| p[2]).sum::<f32>() / synth.shaped.vertices.len() as f32;
+    let z =
+        synth.frames[0].body_vertices.iter().map(|p| p[2]).sum::<f32>() / synth.shaped.vertices.len() as f32;
     assert!((2.4..=3.1).contains(&z), "{z}");
     let cam = &synth.capture.camera;
     for fr in &synth.frames {

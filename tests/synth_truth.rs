@@ -4,7 +4,7 @@
 
 use recmv::body::BodyModel;
 use recmv::garment::{CurveName, GarmentType};
-use recmv::render::{DepthSampling, RasterOptions, rasterize_many, sample_depth};
+use recmv::render::{DepthSampling, MeshView, RasterOptions, rasterize_many, sample_depth};
 use recmv::synth::{Motion, Synth, SynthOptions, garment_label, generate};
 
 fn synth(garments: Vec<GarmentType>, motion: Motion, noise: u8, seed: u64, frames: usize) -> Synth {
@@ -40,7 +40,7 @@ fn silhouette_agreement(s: &Synth) -> f32 {
         };
         let mut screens: Vec<Vec<[f32; 3]>> = fr.garment_vertices.iter().map(|g| project(g)).collect();
         screens.push(project(&fr.body_vertices));
-        let mut meshes: Vec<(&[[f32; 3]], &[[u32; 3]])> = s
+        let mut meshes: Vec<MeshView<'_>> = s
             .garments
             .iter()
             .zip(&screens)
@@ -103,8 +103,16 @@ fn curve_points_on_boundaries(s: &Synth) -> (f32, usize) {
 #[test]
 fn rendered_labels_agree_with_the_true_geometry() {
     for (garments, motion, seed) in [
-        (vec![GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate, 1),
-        (vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt], Motion::Walk, 2),
+        (
+            vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+            Motion::Rotate,
+            1,
+        ),
+        (
+            vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt],
+            Motion::Walk,
+            2,
+        ),
         (vec![GarmentType::Dress], Motion::Dance, 3),
         (vec![GarmentType::Coat, GarmentType::ShortPants], Motion::Dance, 4),
     ] {
@@ -132,8 +140,20 @@ fn rendered_labels_agree_with_the_true_geometry() {
 
 #[test]
 fn noise_changes_the_inputs_but_not_the_truth() {
-    let clean = synth(vec![GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Walk, 0, 9, 5);
-    let noisy = synth(vec![GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Walk, 1, 9, 5);
+    let clean = synth(
+        vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Walk,
+        0,
+        9,
+        5,
+    );
+    let noisy = synth(
+        vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Walk,
+        1,
+        9,
+        5,
+    );
     for (c, n) in clean.frames.iter().zip(&noisy.frames) {
         assert_eq!(c.garment_vertices, n.garment_vertices);
         assert_eq!(c.body_vertices, n.body_vertices);
@@ -142,7 +162,11 @@ fn noise_changes_the_inputs_but_not_the_truth() {
     assert_ne!(clean.capture.body.betas, noisy.capture.body.betas);
     let mut max_pose = 0.0f32;
     for (i, (c, n)) in clean.capture.frames.iter().zip(&noisy.capture.frames).enumerate() {
-        assert_eq!(noisy.truth.frames[i].pose, c.pose.to_vec(), "the truth keeps the true pose");
+        assert_eq!(
+            noisy.truth.frames[i].pose,
+            c.pose.to_vec(),
+            "the truth keeps the true pose"
+        );
         for k in 0..72 {
             max_pose = max_pose.max((c.pose[k] - n.pose[k]).abs());
         }
@@ -150,7 +174,10 @@ fn noise_changes_the_inputs_but_not_the_truth() {
         assert_ne!(c.image, n.image, "frame {i}: pixels are noisy");
     }
     // A few degrees of jitter: visible, not wild.
-    assert!(max_pose > 0.3f32.to_radians() && max_pose < 12f32.to_radians(), "{max_pose}");
+    assert!(
+        max_pose > 0.3f32.to_radians() && max_pose < 12f32.to_radians(),
+        "{max_pose}"
+    );
 }
 
 #[test]
@@ -174,8 +201,14 @@ fn hanging_hems_swing_beyond_skinning_in_a_walk() {
     let hem_shift = (0..frames).map(|f| mean_shift(hem, f)).fold(0.0, f32::max);
     let waist_shift = (0..frames).map(|f| mean_shift(waist, f)).fold(0.0, f32::max);
     assert!(hem_shift > 0.015, "hem {hem_shift}");
-    assert!(waist_shift < 0.3 * hem_shift, "waist {waist_shift} hem {hem_shift}");
+    assert!(
+        waist_shift < 0.3 * hem_shift,
+        "waist {waist_shift} hem {hem_shift}"
+    );
     // The swing varies over time: the hem's offset from skinning is not a constant.
     let swings: Vec<f32> = s.truth.frames.iter().map(|f| f.swing.twist).collect();
-    assert!(swings.windows(2).any(|w| (w[1] - w[0]).abs() > 1e-3), "{swings:?}");
+    assert!(
+        swings.windows(2).any(|w| (w[1] - w[0]).abs() > 1e-3),
+        "{swings:?}"
+    );
 }

@@ -115,7 +115,7 @@ fn vertex_visible(
     vertex: u32,
 ) -> bool {
     let [u, v, z] = screens[mesh][vertex as usize];
-    if !(z > NEAR) || !u.is_finite() || !v.is_finite() {
+    if z.is_nan() || z <= NEAR || !u.is_finite() || !v.is_finite() {
         return false;
     }
     let Some(i) = raster.index(u.round() as i64, v.round() as i64) else {
@@ -185,7 +185,7 @@ pub(crate) fn render(
     screens.push(project(body_vertices));
     let mut faces: Vec<&[[u32; 3]]> = scene.garments.iter().map(|g| g.mesh.faces.as_slice()).collect();
     faces.push(&scene.body.faces);
-    let meshes: Vec<(&[[f32; 3]], &[[u32; 3]])> = screens
+    let meshes: Vec<crate::render::MeshView<'_>> = screens
         .iter()
         .map(|s| s.as_slice())
         .zip(faces.iter().copied())

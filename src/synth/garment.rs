@@ -531,17 +531,24 @@ fn label_loops(
     Ok(out)
 }
 
+/// A hanging tube's result: the hem loop, each new vertex's depth fraction (0 at the top, 1 at the
+/// hem), the tube's centre (x, top y, z) and its length.
+struct Tube {
+    hem: Vec<u32>,
+    depth: Vec<(u32, f32)>,
+    pivot: [f32; 3],
+    length: f32,
+}
+
 /// Hangs a tube from `top` (a boundary loop of `mesh`) down to the hem: rings that enclose the legs
 /// (the body's support in each ring direction plus ease), never narrowing, flaring towards the hem.
-/// Returns the hem loop, each new vertex's depth fraction (0 at the top, 1 at the hem), the tube's
-/// centre and its length.
 fn hang_tube(
     mesh: &mut Mesh,
     top: &[u32],
     body_rest: &[[f32; 3]],
     params: &GarmentParams,
     budget: usize,
-) -> (Vec<u32>, Vec<(u32, f32)>, [f32; 3], f32) {
+) -> Tube {
     let n = top.len();
     let ring0: Vec<[f32; 3]> = top.iter().map(|&i| mesh.vertices[i as usize]).collect();
     let cx = ring0.iter().map(|p| p[0]).sum::<f32>() / n as f32;
@@ -600,7 +607,12 @@ fn hang_tube(
         }
         prev = ring;
     }
-    (prev, depth, [cx, y0, cz], length)
+    Tube {
+        hem: prev,
+        depth,
+        pivot: [cx, y0, cz],
+        length,
+    }
 }
 
 /// The wrinkle field alone, in [-1, 1].
@@ -667,11 +679,11 @@ pub(crate) fn build(
             .iter()
             .position(|(n, _)| *n == CurveName::BottomCurve)
             .ok_or("no hip loop to hang the skirt from")?;
-        let (hem, d, c, len) = hang_tube(&mut mesh, &loops[k].1, &shaped.vertices, &params, MAX_VERTICES);
-        loops[k].1 = hem;
-        depth = d;
-        pivot = c;
-        swing_length = len;
+        let tube = hang_tube(&mut mesh, &loops[k].1, &shaped.vertices, &params, MAX_VERTICES);
+        loops[k].1 = tube.hem;
+        depth = tube.depth;
+        pivot = tube.pivot;
+        swing_length = tube.length;
     }
     let clearance = 0.5 * params.ease;
     push_outside(&mut mesh.vertices, skin, &normals, clearance);

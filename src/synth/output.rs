@@ -46,10 +46,13 @@ struct Curves3d<'a> {
     garments: BTreeMap<&'static str, BTreeMap<&'static str, Curve3d<'a>>>,
 }
 
+/// Visible runs per curve name.
+type Runs<'a> = BTreeMap<&'static str, &'a [Vec<[f32; 2]>]>;
+
 #[derive(Serialize)]
 struct Curves2d<'a> {
     frame: usize,
-    garments: BTreeMap<&'static str, BTreeMap<&'static str, &'a [Vec<[f32; 2]>]>>,
+    garments: BTreeMap<&'static str, Runs<'a>>,
 }
 
 pub(super) fn write_gt(synth: &Synth, gt: &Path) -> Result<(), SynthError> {

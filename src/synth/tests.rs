@@ -59,7 +59,11 @@ fn same_cycle(a: &[u32], b: &[u32]) -> bool {
 
 #[test]
 fn every_garment_type_is_an_open_manifold_bounded_by_its_curves() {
-    for betas in [vec![0.0f32; 10], vec![1.4, -1.2, 1.5, 0.4, -0.4], vec![-1.5, 1.3, -1.4]] {
+    for betas in [
+        vec![0.0f32; 10],
+        vec![1.4, -1.2, 1.5, 0.4, -0.4],
+        vec![-1.5, 1.3, -1.4],
+    ] {
         let fx = fixture(&betas);
         for seed in 0..3 {
             for g in GarmentType::ALL {
@@ -76,9 +80,17 @@ fn every_garment_type_is_an_open_manifold_bounded_by_its_curves() {
                     assert!(loops.iter().any(|l| same_cycle(lp, l)), "{g} {name}");
                 }
                 assert_eq!(t.weights.len(), t.mesh.vertices.len());
-                assert!(t.weights.iter().all(|w| (w.iter().sum::<f32>() - 1.0).abs() < 1e-3));
+                assert!(
+                    t.weights
+                        .iter()
+                        .all(|w| (w.iter().sum::<f32>() - 1.0).abs() < 1e-3)
+                );
                 let hanging = t.swing.iter().filter(|&&s| s > 0.0).count();
-                assert_eq!(hanging > 0, matches!(g, GarmentType::Skirt | GarmentType::Dress), "{g}");
+                assert_eq!(
+                    hanging > 0,
+                    matches!(g, GarmentType::Skirt | GarmentType::Dress),
+                    "{g}"
+                );
             }
         }
     }
@@ -109,15 +121,31 @@ fn an_upper_garment_covers_the_waist_of_the_bottom_under_it() {
         let upper = make(&fx, GarmentType::ShortSleeveUpper, seed + 10, Some(&pants.params));
         let waist = pants.params.waist_y.unwrap();
         // The upper's hem is below the bottom's waist, by 5-10 cm.
-        let hem = &upper.curves.iter().find(|(c, _)| *c == CurveName::UpperBottom).unwrap().1;
-        let hem_y = hem.iter().map(|&v| upper.mesh.vertices[v as usize][1]).sum::<f32>() / hem.len() as f32;
+        let hem = &upper
+            .curves
+            .iter()
+            .find(|(c, _)| *c == CurveName::UpperBottom)
+            .unwrap()
+            .1;
+        let hem_y = hem
+            .iter()
+            .map(|&v| upper.mesh.vertices[v as usize][1])
+            .sum::<f32>()
+            / hem.len() as f32;
         assert!(hem_y < waist - 0.04 && hem_y > waist - 0.12, "{hem_y} {waist}");
         // Around the waist line the upper stands further from the body axis than the pants.
         let radius = |m: &Mesh, y: f32| -> f32 {
-            let pts: Vec<&[f32; 3]> = m.vertices.iter().filter(|p| (p[1] - y).abs() < 0.01 && p[2] > 0.0).collect();
+            let pts: Vec<&[f32; 3]> = m
+                .vertices
+                .iter()
+                .filter(|p| (p[1] - y).abs() < 0.01 && p[2] > 0.0)
+                .collect();
             pts.iter().map(|p| p[2]).fold(f32::MIN, f32::max)
         };
-        let (u, b) = (radius(&upper.mesh, waist - 0.01), radius(&pants.mesh, waist - 0.01));
+        let (u, b) = (
+            radius(&upper.mesh, waist - 0.01),
+            radius(&pants.mesh, waist - 0.01),
+        );
         assert!(u > b + 0.005, "front of the belly: upper {u}, pants {b}");
     }
 }
@@ -130,8 +158,15 @@ fn hems_and_lengths_follow_their_parameters() {
     for seed in 0..3 {
         let pants = make(&fx, GarmentType::LongPants, seed, None);
         let lp = &pants.curves[1].1;
-        let y = lp.iter().map(|&v| pants.mesh.vertices[v as usize][1]).sum::<f32>() / lp.len() as f32;
-        assert!((y - pants.params.hem_y).abs() < 0.02 && y > ankle && y < knee, "{y}");
+        let y = lp
+            .iter()
+            .map(|&v| pants.mesh.vertices[v as usize][1])
+            .sum::<f32>()
+            / lp.len() as f32;
+        assert!(
+            (y - pants.params.hem_y).abs() < 0.02 && y > ankle && y < knee,
+            "{y}"
+        );
         let skirt = make(&fx, GarmentType::Skirt, seed, None);
         let hem = &skirt.curves[1].1;
         for &v in hem {
@@ -181,7 +216,12 @@ fn body_labels_follow_the_subjects_left_and_the_skinning_joints() {
 
 #[test]
 fn outfits_are_validated() {
-    let ok = |g: Vec<GarmentType>| validate(&SynthOptions { garments: g, ..Default::default() });
+    let ok = |g: Vec<GarmentType>| {
+        validate(&SynthOptions {
+            garments: g,
+            ..Default::default()
+        })
+    };
     use GarmentType as G;
     assert!(ok(vec![G::LongSleeveUpper, G::LongPants]).is_ok());
     assert!(ok(vec![G::Dress]).is_ok());
@@ -209,12 +249,56 @@ fn options_parse_from_a_command_line() {
     let cli = Cli::parse_from(["x"]);
     assert_eq!(cli.synth, SynthOptions::default());
     let cli = Cli::parse_from([
-        "x", "--garments", "dress", "--motion", "dance", "--frames", "8", "--size", "128", "--seed", "5", "--noise",
+        "x",
+        "--garments",
+        "dress",
+        "--motion",
+        "dance",
+        "--frames",
+        "8",
+        "--size",
+        "128",
+        "--seed",
+        "5",
+        "--noise",
         "2",
     ]);
     assert_eq!(cli.synth.garments, vec![GarmentType::Dress]);
     assert_eq!(cli.synth.motion, Motion::Dance);
-    assert_eq!((cli.synth.frames, cli.synth.size, cli.synth.seed, cli.synth.noise), (8, 128, 5, 2));
+    assert_eq!(
+        (cli.synth.frames, cli.synth.size, cli.synth.seed, cli.synth.noise),
+        (8, 128, 5, 2)
+    );
     assert!(Cli::try_parse_from(["x", "--noise", "3"]).is_err());
     assert!(Cli::try_parse_from(["x", "--garments", "poncho"]).is_err());
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let body = BodyModel::embedded().unwrap();
+    let opts = SynthOptions {
+        garments: vec![GarmentType::NoSleeveUpper, GarmentType::Skirt],
+        motion: Motion::Dance,
+        frames: 4,
+        size: 64,
+        seed: 21,
+        noise: 2,
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| generate(&body, &opts).unwrap())
+    };
+    let (a, b) = (run(1), run(3));
+    assert_eq!(a.capture, b.capture);
+    for (x, y) in a.frames.iter().zip(&b.frames) {
+        assert_eq!(x.garment_vertices, y.garment_vertices);
+        assert_eq!(x.curves2d, y.curves2d);
+    }
+    for (x, y) in a.garments.iter().zip(&b.garments) {
+        assert_eq!(x.mesh, y.mesh);
+        assert_eq!(x.weights, y.weights);
+    }
 }
