@@ -1,6 +1,5 @@
-//! The synthetic truth agrees with the rendered inputs: visible garment vertices land on their label,
-//! true visible 2D curves lie on label boundaries, the covered waist is hidden, noise leaves the truth
-//! alone, and hanging hems swing beyond what skinning gives.
+//! The synthetic truth agrees with the rendered inputs (labels, visible 2D curves, the hidden waist),
+//! noise leaves the truth alone, and hanging hems swing beyond what skinning gives.
 
 use recmv::body::BodyModel;
 use recmv::garment::{CurveName, GarmentType};

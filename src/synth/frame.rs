@@ -1,9 +1,9 @@
 //! One synthetic frame: body and garments posed, rasterized into one z-buffer, shaded, labelled, and
 //! the true visible pieces of every feature curve read off the same z-buffer.
-//!
-//! A curve point is visible when the surface drawn at its pixel is one of the point's own faces, or is
-//! not nearer than the point by more than `CURVE_DEPTH_TOLERANCE` where that surface's plane passes
-//! the point's exact sub-pixel position (steep cloth near silhouettes needs no slope allowance).
+
+// A curve point is visible when the surface drawn at its pixel is one of the point's own faces, or is
+// not nearer than the point by more than `CURVE_DEPTH_TOLERANCE` where that surface's plane passes
+// the point's exact sub-pixel position (steep cloth near silhouettes needs no slope allowance).
 
 use image::{GrayImage, RgbImage};
 

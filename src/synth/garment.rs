@@ -1,10 +1,10 @@
 //! The true garments of a synthetic capture: randomised shape parameters, canonical meshes cut from the
 //! offset rest body (skirts and dresses with a hanging tube), wrinkles, skinning weights and swing weights.
-//!
-//! Independent of the project's templates on purpose: the reconstruction must not be graded against
-//! its own starting point. Canonical space is the shaped body's rest pose (metres, +y up, faces +z,
-//! the subject's left at +x). Every mesh is an open manifold whose boundary loops are exactly its type's
-//! feature curves, each kept as an ordered loop of vertex ids.
+
+// Independent of the project's templates on purpose: the reconstruction must not be graded against
+// its own starting point. Canonical space is the shaped body's rest pose (metres, +y up, faces +z,
+// the subject's left at +x). Every mesh is an open manifold whose boundary loops are exactly its type's
+// feature curves, each kept as an ordered loop of vertex ids.
 
 use std::collections::HashMap;
 

@@ -1,17 +1,9 @@
 //! Synthetic captures with ground truth: a randomised subject in generated garments, moving, rendered
 //! and parsed as a real capture would be, written as a capture bundle plus `gt/` (the true answers).
-//!
-//! World = the OpenCV camera frame (identity camera), as in PeopleSnapshot. The true SMPL numbers are
-//! written to capture.json at `noise` 0; `noise` 1 and 2 perturb what a real pipeline gets wrong (pose,
-//! shape, parsing boundaries, pixels) while `gt/` and `truth.json` keep the true values.
-//!
-//! Files under `gt/` (all JSON compact, numbers in metres or pixels):
-//! - `meshes/<garment>_%06d.obj` posed true meshes, fixed topology; `canonical/<garment>.obj` rest meshes;
-//! - `curves3d.json`: `{"garments": {"<garment>": {"<curve>": {"vertices": [id, ...],
-//!   "canonical": [[x, y, z], ...], "frames": [[[x, y, z], ...], ...]}}}}`, loops in vertex order;
-//! - `curves2d/%06d.json`: `{"frame": i, "garments": {"<garment>": {"<curve>": [[[u, v], ...], ...]}}}`,
-//!   each curve a list of visible runs (a fully visible loop is one run ending at its first point);
-//! - `truth.json`: seed, options, betas, per-frame pose/trans/swing, camera, garment parameters, colours.
+
+// World = the OpenCV camera frame (identity camera), as in PeopleSnapshot. The true SMPL numbers are
+// written to capture.json at `noise` 0; `noise` 1 and 2 perturb what a real pipeline gets wrong (pose,
+// shape, parsing boundaries, pixels) while `gt/` and `truth.json` keep the true values.
 
 mod frame;
 mod garment;
@@ -456,7 +448,18 @@ fn fit_camera(posed: &[crate::body::PosedBody], size: usize) -> Camera {
     Camera::identity(f as f64, f as f64, c, c)
 }
 
-/// Writes the capture bundle (exactly what `capture::load` reads) and `gt/` beside capture.json.
+/// Writes the capture bundle (exactly what `capture::load` reads) and `gt/` beside capture.json:
+///
+/// - `gt/meshes/<garment>_%06d.obj`: posed true meshes, one topology per garment;
+///   `gt/canonical/<garment>.obj`: the same meshes in the rest pose;
+/// - `gt/curves3d.json`: `{"garments": {"<garment>": {"<curve>": {"vertices": [id, ...],
+///   "canonical": [[x, y, z], ...], "frames": [[[x, y, z], ...], ...]}}}}`, each loop in vertex order;
+/// - `gt/curves2d/%06d.json`: `{"frame": i, "garments": {"<garment>": {"<curve>": [[[u, v], ...], ...]}}}`,
+///   each curve a list of visible runs in pixels (a fully visible loop is one run ending at its start);
+/// - `gt/truth.json` (pretty-printed): seed, options, betas, per-frame pose/trans/swing, camera,
+///   garment parameters, colours.
+///
+/// Metres and pixels throughout; the other JSON files are compact.
 pub fn write(synth: &Synth, dir: &Path) -> Result<(), SynthError> {
     crate::capture::write_bundle(&synth.capture, dir)?;
     output::write_gt(synth, &dir.join("gt"))

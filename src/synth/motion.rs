@@ -1,9 +1,9 @@
 //! Motions of a synthetic subject (self-rotation in A-pose, walking, dancing) as SMPL poses, the
 //! hanging-cloth swing they drive, and the smooth pose jitter a real pose estimator would add.
-//!
-//! Joint rotations are composed as matrices in the body's rest axes (y up, faces +z, left at +x) and
-//! written as SMPL axis-angle. The root carries a 180-degree turn about x that maps the y-up body into
-//! the y-down OpenCV camera frame, facing the camera, followed by the subject's yaw about its own axis.
+
+// Joint rotations are composed as matrices in the body's rest axes (y up, faces +z, left at +x) and
+// written as SMPL axis-angle. The root carries a 180-degree turn about x that maps the y-up body into
+// the y-down OpenCV camera frame, facing the camera, followed by the subject's yaw about its own axis.
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};

@@ -1,8 +1,8 @@
 //! Appearance and labels of synthetic frames: ATR labels of body parts and garments, skin and garment
 //! colours, procedural textures, the background, and the parsing and image noise of `--noise`.
-//!
-//! "Left" is the subject's left throughout (SCHP labels the person's left): the body's +x side in
-//! canonical space, which appears on the image's right while the subject faces the camera.
+
+// "Left" is the subject's left throughout (SCHP labels the person's left): the body's +x side in
+// canonical space, which appears on the image's right while the subject faces the camera.
 
 use super::garment::{Pattern, PatternKind};
 use super::rng::Rng;
