@@ -14,3 +14,4 @@ pub mod metrics;
 pub mod npy;
 pub mod recon;
 pub mod render;
+pub mod synth;
