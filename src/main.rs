@@ -42,6 +42,38 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Write a synthetic capture with ground truth (gt/ beside capture.json).
+    Synth {
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        options: recmv::synth::SynthOptions,
+    },
+    /// Compare a result folder (meshes.zip) with ground truth (gt/): CD, CCV, accel, mask IoU.
+    Eval {
+        #[arg(long)]
+        result: PathBuf,
+        #[arg(long)]
+        gt: PathBuf,
+        /// The capture the result came from, for mask IoU (default: the folder holding gt/).
+        #[arg(long)]
+        capture: Option<PathBuf>,
+        /// Evaluate CD and IoU on every k-th frame (CCV always uses all).
+        #[arg(long, default_value_t = 1)]
+        frame_stride: usize,
+    },
+    /// The main job on the embedded default: synthesize a capture, reconstruct it, evaluate it, print the
+    /// table with timings, write the .glb.
+    Demo {
+        #[arg(long, default_value = "demo-out")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        #[arg(long, default_value = "rotate")]
+        motion: recmv::synth::Motion,
+        #[arg(long, default_value = "standard")]
+        preset: Preset,
+    },
     /// Write the garment templates of a body model (OBJ plus curve loops) for every garment type.
     Templates {
         #[arg(long)]
@@ -78,6 +110,101 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn evaluate(
+    result: &std::path::Path,
+    gt: &std::path::Path,
+    capture: Option<&std::path::Path>,
+    frame_stride: usize,
+    body: &BodyModel,
+) -> Result<recmv::metrics::EvalReport, Box<dyn std::error::Error + Send + Sync>> {
+    let capture_dir = capture
+        .map(std::path::Path::to_path_buf)
+        .or_else(|| gt.parent().map(|p| p.to_path_buf()));
+    let cap = match capture_dir {
+        Some(dir) if dir.join("capture.json").exists() => Some(capture::load(&dir, &Limits::default())?),
+        _ => None,
+    };
+    let masks = match &cap {
+        Some(c) => Some(recon::evaluate::CaptureMasks::new(c, body)?),
+        None => None,
+    };
+    let options = recmv::metrics::EvalOptions {
+        frame_stride,
+        ..Default::default()
+    };
+    Ok(recmv::metrics::eval(
+        result,
+        gt,
+        &options,
+        masks.as_ref().map(|m| m as &dyn recmv::metrics::MaskSource),
+    )?)
+}
+
+/// Synthesize, reconstruct, evaluate: the first thing a new user runs.
+fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, preset: Preset) -> CliResult {
+    let total = Instant::now();
+    let body = BodyModel::embedded()?;
+    let options = recmv::synth::SynthOptions {
+        frames,
+        motion,
+        ..Default::default()
+    };
+    let capture_dir = out.join("capture");
+    let result_dir = out.join("result");
+    let t = Instant::now();
+    let synth = recmv::synth::generate(&body, &options)?;
+    recmv::synth::write(&synth, &capture_dir)?;
+    let synth_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let cap = capture::load(&capture_dir, &Limits::default())?;
+    let load_s = t.elapsed().as_secs_f64();
+    let recon_options = ReconOptions {
+        garments: options.garments.clone(),
+        preset,
+    };
+    let t = Instant::now();
+    let result = recon::run(
+        &cap,
+        &body,
+        &recon_options,
+        &recon::NoProgress,
+        &CancelToken::new(),
+        &recon::MemoryCheckpoints::default(),
+    )?;
+    let recon_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    recon::write_artifacts(&result, &result_dir)?;
+    let export_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let report = evaluate(&result_dir, &capture_dir.join("gt"), Some(&capture_dir), 3, &body)?;
+    report.write_json(&result_dir.join("eval.json"))?;
+    let eval_s = t.elapsed().as_secs_f64();
+    println!(
+        "recmv demo: {} frames of {}x{}, {} ({:?}), method: {}",
+        cap.frames.len(),
+        cap.image_size[0],
+        cap.image_size[1],
+        options
+            .garments
+            .iter()
+            .map(|g| g.as_str())
+            .collect::<Vec<_>>()
+            .join("+"),
+        motion,
+        result.report.method
+    );
+    print!("{}", report.to_table());
+    println!(
+        "timings (s): synth {synth_s:.2}, load {load_s:.2}, reconstruct {recon_s:.2}, export {export_s:.2}, eval {eval_s:.2}, total {:.2}",
+        total.elapsed().as_secs_f64()
+    );
+    for s in &result.report.stages {
+        println!("  stage {:<10} {:.2} s", s.stage, s.seconds);
+    }
+    println!("result: {}", result_dir.join("result.glb").display());
+    Ok(())
 }
 
 type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
@@ -130,6 +257,43 @@ fn run(cli: Cli) -> CliResult {
             }
             Ok(())
         }
+        Command::Synth { out, options } => {
+            let t0 = Instant::now();
+            let synth = recmv::synth::generate(&BodyModel::embedded()?, &options)?;
+            recmv::synth::write(&synth, &out)?;
+            println!(
+                "wrote {} frames of {}x{} ({}) to {} in {:.2} s",
+                synth.capture.frames.len(),
+                synth.capture.image_size[0],
+                synth.capture.image_size[1],
+                options
+                    .garments
+                    .iter()
+                    .map(|g| g.as_str())
+                    .collect::<Vec<_>>()
+                    .join("+"),
+                out.display(),
+                t0.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+        Command::Eval {
+            result,
+            gt,
+            capture,
+            frame_stride,
+        } => {
+            let report = evaluate(&result, &gt, capture.as_deref(), frame_stride, &body()?)?;
+            report.write_json(&result.join("eval.json"))?;
+            print!("{}", report.to_table());
+            Ok(())
+        }
+        Command::Demo {
+            out,
+            frames,
+            motion,
+            preset,
+        } => demo(&out, frames, motion, preset),
         Command::Templates { out, betas } => {
             let body = body()?;
             let shaped = body.shaped(&betas)?;

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Fidelity table on synthetic captures: for each outfit, motion and noise level, synthesize a capture,
+# reconstruct it and evaluate it against the truth. Usage: scripts/fidelity-table.sh [OUT_DIR] [FRAMES]
+set -euo pipefail
+out=${1:-target/fidelity}
+frames=${2:-60}
+bin=${RECMV_BIN:-target/release/recmv}
+mkdir -p "$out"
+printf '%-36s %-7s %-5s %-20s %8s %8s %8s %8s\n' outfit motion noise garment CD_cm CCVdiff accel IoU
+for outfit in long_sleeve_upper,long_pants dress short_sleeve_upper,skirt; do
+  for motion in rotate walk; do
+    for noise in 0 1; do
+      dir="$out/${outfit//,/+}-$motion-n$noise"
+      "$bin" synth --out "$dir/capture" --garments "$outfit" --motion "$motion" --noise "$noise" --frames "$frames" --seed 7 >/dev/null
+      "$bin" reconstruct "$dir/capture" --garments "$outfit" --out "$dir/result" >/dev/null 2>&1
+      "$bin" eval --result "$dir/result" --gt "$dir/capture/gt" --frame-stride 3 >/dev/null
+      python3 - "$dir/result/eval.json" "$outfit" "$motion" "$noise" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+for g in r["garments"]:
+    iou = g.get("iou_mean")
+    print(f'{sys.argv[2]:<36} {sys.argv[3]:<7} {sys.argv[4]:<5} {g["name"]:<20} {g["cd_cm_mean"]:8.3f} {g["ccv_cm_diff"]:8.3f} {g["accel_cm_result"]:8.3f} {iou if iou is None else round(iou,3)!s:>8}')
+PY
+    done
+  done
+done
