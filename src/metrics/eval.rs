@@ -109,6 +109,9 @@ pub struct EvalReport {
     pub samples_per_surface: usize,
     /// The frames `cd_cm_per_frame` and `iou_per_frame` refer to.
     pub evaluated_frames: Vec<usize>,
+    /// Canonical feature-curve errors, when the result has `curves.json` and the truth `curves3d.json`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub curves: Vec<super::curves::CurveError>,
 }
 
 impl EvalReport {
@@ -171,6 +174,12 @@ impl EvalReport {
                 let _ = write!(s, "{:>11}", cell(v));
             }
             s.push('\n');
+        }
+        if !self.curves.is_empty() {
+            let _ = writeln!(s, "feature curves (canonical, mean distance both ways, cm):");
+            for c in &self.curves {
+                let _ = writeln!(s, "  {:<20} {:<14} {:>8.3}", c.garment, c.curve, c.error_cm);
+            }
         }
         s
     }
@@ -584,12 +593,22 @@ pub fn eval(
             iou_per_frame,
         });
     }
+    let (result_curves, truth_curves) = (result.join("curves.json"), truth.join("curves3d.json"));
+    let curves = if result_curves.exists() && truth_curves.exists() {
+        super::curves::curve_errors(
+            &super::curves::read_curves(&result_curves)?,
+            &super::curves::read_curves(&truth_curves)?,
+        )
+    } else {
+        Vec::new()
+    };
     Ok(EvalReport {
         garments,
         frames,
         frame_stride: options.frame_stride,
         samples_per_surface: options.samples,
         evaluated_frames: evaluated,
+        curves,
     })
 }
 

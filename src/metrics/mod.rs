@@ -24,6 +24,7 @@
 //! - **IoU** of two boolean masks: `|A ∩ B| / |A ∪ B|`, defined as 1 when both are empty ([`iou`]).
 
 mod chamfer;
+pub mod curves;
 pub mod eval;
 mod mask;
 mod sample;
