@@ -50,6 +50,8 @@ enum Command {
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         betas: Vec<f32>,
     },
+    /// Run the reconstruction service (HTTP API, durable queue, workers).
+    Serve(Box<recmv::service::ServeConfig>),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +62,17 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    if let Command::Serve(mut config) = cli.command {
+        // The service gives each job its own pool; the global --threads pool is the command line's.
+        config.body_model = cli.body_model;
+        return match recmv::service::serve(*config) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     let pool = match rayon::ThreadPoolBuilder::new()
         .num_threads(cli.threads)
         .thread_name(|i| format!("recmv-{i}"))
@@ -149,5 +162,6 @@ fn run(cli: Cli) -> CliResult {
             }
             Ok(())
         }
+        Command::Serve(_) => Err("serve runs before the command-line pool starts".into()),
     }
 }

@@ -1,0 +1,200 @@
+//! Capture uploads: the body streams to a temp file (hashed as it goes), is validated by the capture
+//! loader off the async runtime, then moved into place under its content hash; any failure leaves nothing.
+
+use std::path::PathBuf;
+
+use axum::body::Body;
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use futures_util::StreamExt;
+use sha2::{Digest, Sha256};
+use tokio::io::AsyncWriteExt;
+
+use super::AppState;
+use super::error::{ApiError, ApiResult};
+use super::extract::{ApiPath, Tenant};
+use crate::capture::{self, CaptureError, Limits};
+use crate::jobs::hex;
+use crate::store::{CaptureRecord, now_ms, rfc3339};
+
+/// Media types an archive may be sent as; the format itself is read from the first bytes.
+const ACCEPTED: [&str; 6] = [
+    "application/zip",
+    "application/x-zip-compressed",
+    "application/gzip",
+    "application/x-gzip",
+    "application/x-tar+gzip",
+    "application/octet-stream",
+];
+
+/// Deletes the upload's temp file unless it was moved into place.
+struct TempFile(Option<PathBuf>);
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if let Some(p) = self.0.take() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+pub fn view(c: &CaptureRecord) -> serde_json::Value {
+    serde_json::json!({
+        "id": c.id,
+        "sha256": c.sha256,
+        "bytes": c.bytes,
+        "format": c.format,
+        "created_at": rfc3339(c.created_at),
+        "summary": c.summary,
+    })
+}
+
+/// The capture id of some content for a tenant: the same bytes always give the same id, and tenants
+/// never share one (an id says nothing about another tenant's uploads).
+fn capture_id(tenant: &str, sha256: &str) -> String {
+    let d = Sha256::digest(format!("{tenant}\n{sha256}").as_bytes());
+    format!("cap_{}", &hex(&d)[..32])
+}
+
+pub async fn create(
+    State(app): State<AppState>,
+    tenant: Tenant,
+    headers: HeaderMap,
+    body: Body,
+) -> ApiResult<Response> {
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let essence = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    if !ACCEPTED.contains(&essence.as_str()) {
+        return Err(ApiError::UnsupportedMediaType(format!(
+            "send the capture archive as application/zip or application/gzip (a .tar.gz), not {:?}",
+            if ct.is_empty() { "nothing" } else { ct }
+        )));
+    }
+    let limit = app.config.max_upload_bytes;
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > limit) {
+        return Err(ApiError::PayloadTooLarge(limit));
+    }
+
+    let path = app.files.upload_path();
+    let mut guard = TempFile(Some(path.clone()));
+    let mut file = tokio::fs::File::create(&path)
+        .await
+        .map_err(|e| ApiError::Internal(format!("creating {}: {e}", path.display())))?;
+    let mut hasher = Sha256::new();
+    let mut total: u64 = 0;
+    let mut head: Vec<u8> = Vec::with_capacity(4);
+    let mut stream = body.into_data_stream();
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk.map_err(|e| ApiError::BadRequest(format!("the upload was interrupted: {e}")))?;
+        total += chunk.len() as u64;
+        if total > limit {
+            return Err(ApiError::PayloadTooLarge(limit));
+        }
+        if head.len() < 4 {
+            let take = (4 - head.len()).min(chunk.len());
+            head.extend_from_slice(&chunk[..take]);
+        }
+        hasher.update(&chunk);
+        file.write_all(&chunk)
+            .await
+            .map_err(|e| ApiError::Internal(format!("writing {}: {e}", path.display())))?;
+    }
+    file.sync_all()
+        .await
+        .map_err(|e| ApiError::Internal(format!("syncing {}: {e}", path.display())))?;
+    drop(file);
+    let format = match head.as_slice() {
+        [b'P', b'K', 3, 4] | [b'P', b'K', 5, 6] => "zip",
+        [0x1f, 0x8b, ..] => "tar.gz",
+        _ => {
+            return Err(ApiError::Capture(CaptureError::UnreadableArchive {
+                path: "upload".into(),
+                reason: if total == 0 {
+                    "the body is empty".into()
+                } else {
+                    "not a zip or gzip-compressed tar (checked by content)".into()
+                },
+            }));
+        }
+    };
+    let sha256 = hex(&hasher.finalize());
+    let id = capture_id(&tenant.0, &sha256);
+    if let Some(existing) = app.store.get_capture(&tenant.0, &id).await? {
+        return Ok(respond(StatusCode::OK, &existing));
+    }
+
+    let limits = Limits {
+        max_total_bytes: app.config.max_capture_bytes,
+        ..Limits::default()
+    };
+    let pool = app.validation_pool.clone();
+    let check = path.clone();
+    let summary = tokio::task::spawn_blocking(move || {
+        pool.install(|| capture::load(&check, &limits).map(|c| capture::summarize(&c)))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(format!("validation task: {e}")))?
+    .map_err(|e| match e {
+        // Paths inside problems are the temp file's; the client knows its upload as "upload".
+        CaptureError::UnreadableArchive { reason, .. } => CaptureError::UnreadableArchive {
+            path: "upload".into(),
+            reason,
+        },
+        other => other,
+    })
+    .map_err(ApiError::Capture)?;
+    let summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
+
+    let files = app.files.clone();
+    let (sha, fmt, upload) = (sha256.clone(), format.to_string(), path.clone());
+    let adopted = tokio::task::spawn_blocking(move || files.adopt_capture(&upload, &sha, &fmt))
+        .await
+        .map_err(|e| ApiError::Internal(format!("adopt task: {e}")))??;
+    guard.0 = None;
+    let record = CaptureRecord {
+        id,
+        tenant: tenant.0.clone(),
+        sha256: sha256.clone(),
+        format: format.to_string(),
+        bytes: total as i64,
+        summary,
+        created_at: now_ms(),
+    };
+    match app.store.put_capture(record).await {
+        Ok((stored, true)) => Ok(respond(StatusCode::CREATED, &stored)),
+        Ok((stored, false)) => Ok(respond(StatusCode::OK, &stored)),
+        Err(e) => {
+            if adopted {
+                let _ = std::fs::remove_file(app.files.capture_path(&sha256, format));
+            }
+            Err(e.into())
+        }
+    }
+}
+
+fn respond(status: StatusCode, c: &CaptureRecord) -> Response {
+    let mut resp = (status, axum::Json(view(c))).into_response();
+    if let Ok(v) = HeaderValue::from_str(&format!("/v1/captures/{}", c.id)) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    resp
+}
+
+pub async fn get_one(
+    State(app): State<AppState>,
+    tenant: Tenant,
+    ApiPath(id): ApiPath<String>,
+) -> ApiResult<Response> {
+    match app.store.get_capture(&tenant.0, &id).await? {
+        Some(c) => Ok(axum::Json(view(&c)).into_response()),
+        None => Err(ApiError::NotFound(format!("no capture {id}"))),
+    }
+}

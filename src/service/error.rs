@@ -1,0 +1,199 @@
+//! The HTTP layer's one error type, mapped to RFC 9457 problem+json in one place, one stable `type` per kind.
+//! Internal errors are logged here and answered as a bare 500 without their details.
+
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde_json::json;
+
+use crate::capture::CaptureError;
+use crate::jobs::JobsError;
+use crate::store::StoreError;
+
+pub const PROBLEM_JSON: &str = "application/problem+json";
+
+#[derive(Debug, thiserror::Error)]
+pub enum ApiError {
+    #[error("{0}")]
+    Unauthorized(String),
+    #[error("{0}")]
+    NotFound(String),
+    #[error("no route for {0}")]
+    RouteNotFound(String),
+    #[error("method {0} is not allowed here")]
+    MethodNotAllowed(String),
+    #[error("{0}")]
+    UnsupportedMediaType(String),
+    #[error("the body is over the limit of {0} bytes")]
+    PayloadTooLarge(u64),
+    #[error("{0}")]
+    MalformedJson(String),
+    #[error("{0}")]
+    BadRequest(String),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("{0}")]
+    UnknownCapture(String),
+    #[error("this Idempotency-Key was used with another request body")]
+    IdempotencyKeyReused,
+    #[error("{0}")]
+    Capture(CaptureError),
+    #[error("{0}")]
+    JobFinished(String),
+    #[error("{0}")]
+    ArtifactNotReady(String),
+    #[error("the range is outside the {0} bytes of the artifact")]
+    RangeNotSatisfiable(u64),
+    #[error("the server is at its limit of concurrent requests; retry shortly")]
+    Overloaded,
+    #[error("the request took longer than the server's timeout")]
+    Timeout,
+    #[error("{0}")]
+    NotReady(String),
+    #[error("store: {0}")]
+    Store(#[from] StoreError),
+    #[error("{0}")]
+    Internal(String),
+}
+
+impl From<JobsError> for ApiError {
+    fn from(e: JobsError) -> Self {
+        match e {
+            JobsError::Store(s) => ApiError::Store(s),
+        }
+    }
+}
+
+pub type ApiResult<T, E = ApiError> = Result<T, E>;
+
+impl ApiError {
+    /// Status, stable type slug and title of each kind.
+    fn parts(&self) -> (StatusCode, &'static str, &'static str) {
+        use ApiError::*;
+        match self {
+            Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized", "Missing or unknown API key"),
+            NotFound(_) => (StatusCode::NOT_FOUND, "not-found", "No such resource"),
+            RouteNotFound(_) => (StatusCode::NOT_FOUND, "route-not-found", "No such route"),
+            MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, "method-not-allowed", "Method not allowed"),
+            UnsupportedMediaType(_) => (
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported-media-type",
+                "Unsupported content type",
+            ),
+            PayloadTooLarge(_) => (StatusCode::PAYLOAD_TOO_LARGE, "payload-too-large", "Body too large"),
+            MalformedJson(_) => (StatusCode::BAD_REQUEST, "malformed-json", "The body is not valid JSON"),
+            BadRequest(_) => (StatusCode::BAD_REQUEST, "bad-request", "Bad request"),
+            Invalid(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid-request", "Invalid request"),
+            UnknownCapture(_) => (StatusCode::UNPROCESSABLE_ENTITY, "unknown-capture", "Unknown capture"),
+            IdempotencyKeyReused => (
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "idempotency-key-reused",
+                "Idempotency-Key reused with another body",
+            ),
+            Capture(e) => match e {
+                CaptureError::Invalid(_) => (
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "capture-invalid",
+                    "The capture does not validate",
+                ),
+                CaptureError::UnreadableArchive { .. } => (
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "capture-unreadable-archive",
+                    "The upload is not a readable zip or tar.gz",
+                ),
+                CaptureError::UnsafeEntry { .. } => (
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "capture-unsafe-entry",
+                    "The archive has an entry that is refused",
+                ),
+                CaptureError::TooLarge { .. } => (
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    "capture-too-large",
+                    "The capture is too large once unpacked",
+                ),
+                CaptureError::TooManyEntries { .. } => (
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    "capture-too-many-entries",
+                    "The archive has too many entries",
+                ),
+                CaptureError::Io { .. } => (
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "capture-io",
+                    "The upload could not be read back",
+                ),
+                CaptureError::Write { .. } => (
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "capture-write",
+                    "The capture could not be written",
+                ),
+            },
+            JobFinished(_) => (StatusCode::CONFLICT, "job-finished", "The job has already finished"),
+            ArtifactNotReady(_) => (StatusCode::CONFLICT, "artifact-not-ready", "The job has no results yet"),
+            RangeNotSatisfiable(_) => (
+                StatusCode::RANGE_NOT_SATISFIABLE,
+                "range-not-satisfiable",
+                "Range not satisfiable",
+            ),
+            Overloaded => (StatusCode::SERVICE_UNAVAILABLE, "overloaded", "Server overloaded"),
+            Timeout => (StatusCode::SERVICE_UNAVAILABLE, "timeout", "Request timed out"),
+            NotReady(_) => (StatusCode::SERVICE_UNAVAILABLE, "not-ready", "Not ready"),
+            Store(_) | Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal", "Internal server error"),
+        }
+    }
+
+    pub fn type_uri(&self) -> String {
+        format!("/problems/{}", self.parts().1)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let (status, slug, title) = self.parts();
+        let detail = match &self {
+            ApiError::Store(e) => {
+                tracing::error!(error = %e, "store error");
+                "an internal error occurred; it has been logged".to_string()
+            }
+            ApiError::Internal(e) => {
+                tracing::error!(error = %e, "internal error");
+                "an internal error occurred; it has been logged".to_string()
+            }
+            ApiError::Capture(e @ (CaptureError::Io { .. } | CaptureError::Write { .. })) => {
+                tracing::error!(error = %e, "capture file error");
+                "the uploaded capture could not be processed; it has been logged".to_string()
+            }
+            other => other.to_string(),
+        };
+        let mut body = json!({
+            "type": format!("/problems/{slug}"),
+            "title": title,
+            "status": status.as_u16(),
+            "detail": detail,
+        });
+        match &self {
+            ApiError::Capture(CaptureError::Invalid(problems)) => body["problems"] = json!(problems),
+            ApiError::Capture(CaptureError::UnsafeEntry { entry, .. }) => body["entry"] = json!(entry),
+            ApiError::Capture(CaptureError::TooLarge { limit, .. }) | ApiError::PayloadTooLarge(limit) => {
+                body["limit"] = json!(limit)
+            }
+            _ => {}
+        }
+        let mut resp = (status, body.to_string()).into_response();
+        let headers = resp.headers_mut();
+        headers.insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        match &self {
+            ApiError::Unauthorized(_) => {
+                headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer realm=\"recmv\""));
+            }
+            ApiError::RangeNotSatisfiable(len) => {
+                if let Ok(v) = HeaderValue::from_str(&format!("bytes */{len}")) {
+                    headers.insert(header::CONTENT_RANGE, v);
+                }
+            }
+            ApiError::Overloaded | ApiError::Timeout | ApiError::NotReady(_) => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+            }
+            _ => {}
+        }
+        resp
+    }
+}

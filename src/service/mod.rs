@@ -1,0 +1,399 @@
+//! `recmv serve`: the HTTP API over the durable job queue (axum, tokio, tower-http).
+//! The root composes: the route table, shared layers, the state; resources live in their own modules.
+//!
+//! Layers: every request gets an `x-request-id` (kept from the client or made), a tracing span carrying
+//! it, CORS for the configured origins and a latency observation. Short routes also get a timeout and a
+//! global concurrency limit that sheds load with 503; uploads and streams (SSE, downloads) get their own
+//! limits and no timeout, so neither is ever cut off while in progress.
+
+mod artifacts;
+mod captures;
+pub mod config;
+mod error;
+mod events;
+mod extract;
+mod jobs_api;
+mod ops;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::error_handling::HandleErrorLayer;
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::{HeaderName, HeaderValue, Method, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodRouter, delete, get, post};
+use tower::ServiceBuilder;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::trace::TraceLayer;
+
+use crate::body::BodyModel;
+use crate::capture::Limits;
+use crate::jobs::metrics::{Histogram, label_value};
+use crate::jobs::{Jobs, JobsConfig};
+use crate::store::{ArtifactStore, FsArtifacts, JobStore, SqliteStore, StoreError};
+
+pub use config::{ApiKeys, ConfigError, ServeConfig};
+pub use error::ApiError;
+use extract::Tenant;
+
+/// Largest JSON body accepted.
+pub const JSON_LIMIT: usize = 64 * 1024;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("{0}")]
+    Store(#[from] StoreError),
+    #[error("body model: {0}")]
+    Body(#[from] crate::body::BodyError),
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("validation thread pool: {0}")]
+    Pool(#[from] rayon::ThreadPoolBuildError),
+}
+
+/// The one shared state: configuration, the stores, the running queue.
+#[derive(Clone)]
+pub struct AppState(Arc<Inner>);
+
+pub struct Inner {
+    config: ServeConfig,
+    keys: Option<ApiKeys>,
+    store: Arc<dyn JobStore>,
+    files: Arc<dyn ArtifactStore>,
+    jobs: Arc<Jobs>,
+    /// Uploads are validated here, one at a time, so validation never takes a running job's cores.
+    validation_pool: Arc<rayon::ThreadPool>,
+    http_latency: Histogram,
+    thread_budget: usize,
+}
+
+impl std::ops::Deref for AppState {
+    type Target = Inner;
+    fn deref(&self) -> &Inner {
+        &self.0
+    }
+}
+
+/// Which layers a route gets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Group {
+    Short,
+    Upload,
+    Stream,
+    /// Unauthenticated operations routes (health, metrics, spec).
+    Ops,
+}
+
+fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
+    use Group::*;
+    vec![
+        (Method::GET, "/healthz", Ops, get(ops::healthz)),
+        (Method::GET, "/readyz", Ops, get(ops::readyz)),
+        (Method::GET, "/metrics", Ops, get(ops::metrics)),
+        (Method::GET, "/openapi.yaml", Ops, get(ops::openapi)),
+        (Method::POST, "/v1/captures", Upload, post(captures::create)),
+        (Method::GET, "/v1/captures/{capture_id}", Short, get(captures::get_one)),
+        (Method::POST, "/v1/jobs", Short, post(jobs_api::create)),
+        (Method::GET, "/v1/jobs", Short, get(jobs_api::list)),
+        (Method::GET, "/v1/jobs/{job_id}", Short, get(jobs_api::get_one)),
+        (Method::DELETE, "/v1/jobs/{job_id}", Short, delete(jobs_api::remove)),
+        (Method::POST, "/v1/jobs/{job_id}/cancel", Short, post(jobs_api::cancel)),
+        (Method::GET, "/v1/jobs/{job_id}/events", Stream, get(events::follow)),
+        (Method::GET, "/v1/jobs/{job_id}/result.glb", Stream, get(artifacts::result_glb)),
+        (Method::GET, "/v1/jobs/{job_id}/artifacts/{*name}", Stream, get(artifacts::one)),
+    ]
+}
+
+/// Every (method, path template) the router serves, with `{*name}` written `{name}` as OpenAPI does.
+pub fn routes() -> Vec<(String, String)> {
+    route_table()
+        .into_iter()
+        .map(|(m, p, _, _)| (m.as_str().to_ascii_lowercase(), p.replace("{*", "{")))
+        .collect()
+}
+
+async fn shed(err: tower::BoxError) -> ApiError {
+    if err.is::<tower::timeout::error::Elapsed>() {
+        ApiError::Timeout
+    } else if err.is::<tower::load_shed::error::Overloaded>() {
+        ApiError::Overloaded
+    } else {
+        ApiError::Internal(format!("middleware: {err}"))
+    }
+}
+
+/// The whole application, state attached.
+pub fn router(state: AppState) -> Router {
+    let c = &state.config;
+    let mut groups: Vec<(Group, Router<AppState>)> = [Group::Short, Group::Upload, Group::Stream, Group::Ops]
+        .into_iter()
+        .map(|g| (g, Router::new()))
+        .collect();
+    for (_, path, group, handler) in route_table() {
+        if let Some((_, r)) = groups.iter_mut().find(|(g, _)| *g == group) {
+            *r = std::mem::take(r).route(path, handler);
+        }
+    }
+    let mut app = Router::new();
+    for (group, r) in groups {
+        let r = match group {
+            Group::Short => r.layer(
+                ServiceBuilder::new()
+                    .layer(HandleErrorLayer::new(shed))
+                    .layer(tower::load_shed::LoadShedLayer::new())
+                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(c.max_concurrent_requests))
+                    .layer(tower::timeout::TimeoutLayer::new(Duration::from_secs(
+                        c.request_timeout_secs.max(1),
+                    ))),
+            ),
+            Group::Upload => r.layer(
+                ServiceBuilder::new()
+                    .layer(HandleErrorLayer::new(shed))
+                    .layer(tower::load_shed::LoadShedLayer::new())
+                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(c.max_concurrent_uploads)),
+            ),
+            Group::Stream => r.layer(
+                ServiceBuilder::new()
+                    .layer(HandleErrorLayer::new(shed))
+                    .layer(tower::load_shed::LoadShedLayer::new())
+                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(c.max_streams)),
+            ),
+            Group::Ops => r,
+        };
+        let r = if group == Group::Ops {
+            r
+        } else {
+            r.route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
+        };
+        app = app.merge(r);
+    }
+    let x_request_id = HeaderName::from_static("x-request-id");
+    app.fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), observe))
+        .layer(cors(&state.config.cors_origins))
+        .layer(PropagateRequestIdLayer::new(x_request_id.clone()))
+        .layer(TraceLayer::new_for_http().make_span_with(|req: &Request| {
+            let id = req
+                .headers()
+                .get("x-request-id")
+                .and_then(|v| v.to_str().ok())
+                .unwrap_or("-");
+            tracing::info_span!("request", id = %id, method = %req.method(), uri = %req.uri())
+        }))
+        .layer(SetRequestIdLayer::new(x_request_id, MakeRequestUuid))
+        .with_state(state)
+}
+
+fn cors(origins: &[String]) -> CorsLayer {
+    let list: Vec<HeaderValue> = origins
+        .iter()
+        .filter_map(|o| HeaderValue::from_str(o.trim()).ok())
+        .collect();
+    if list.is_empty() {
+        return CorsLayer::new();
+    }
+    CorsLayer::new()
+        .allow_origin(AllowOrigin::list(list))
+        .allow_methods([Method::GET, Method::POST, Method::DELETE])
+        .allow_headers([
+            header::AUTHORIZATION,
+            header::CONTENT_TYPE,
+            header::RANGE,
+            header::IF_NONE_MATCH,
+            HeaderName::from_static("idempotency-key"),
+            HeaderName::from_static("last-event-id"),
+        ])
+        .expose_headers([
+            header::LOCATION,
+            header::ETAG,
+            header::CONTENT_RANGE,
+            header::ACCEPT_RANGES,
+            header::RETRY_AFTER,
+            HeaderName::from_static("x-request-id"),
+            HeaderName::from_static("idempotent-replayed"),
+        ])
+        .max_age(Duration::from_secs(600))
+}
+
+async fn authenticate(State(app): State<AppState>, mut req: Request, next: Next) -> Response {
+    let tenant = match &app.keys {
+        None => "default".to_string(),
+        Some(keys) => {
+            let presented = req
+                .headers()
+                .get(header::AUTHORIZATION)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| {
+                    let (scheme, key) = v.split_once(' ')?;
+                    scheme.eq_ignore_ascii_case("bearer").then(|| key.trim())
+                });
+            match presented {
+                None => {
+                    return ApiError::Unauthorized("this route needs `Authorization: Bearer KEY`".into())
+                        .into_response();
+                }
+                Some(key) => match keys.tenant(key) {
+                    Some(t) => t.to_string(),
+                    None => return ApiError::Unauthorized("the API key is not known".into()).into_response(),
+                },
+            }
+        }
+    };
+    req.extensions_mut().insert(Tenant(tenant));
+    next.run(req).await
+}
+
+async fn observe(State(app): State<AppState>, req: Request, next: Next) -> Response {
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map(|p| p.as_str().to_string())
+        .unwrap_or_else(|| "unmatched".into());
+    let method = req.method().clone();
+    let t0 = Instant::now();
+    let resp = next.run(req).await;
+    let labels = format!(
+        "method=\"{}\",route=\"{}\",status=\"{}\"",
+        method,
+        label_value(&route),
+        resp.status().as_u16()
+    );
+    app.http_latency.observe(&labels, t0.elapsed().as_secs_f64());
+    resp
+}
+
+async fn not_found(req: Request) -> ApiError {
+    ApiError::RouteNotFound(format!("{} {}", req.method(), req.uri().path()))
+}
+
+async fn method_not_allowed(req: Request) -> ApiError {
+    ApiError::MethodNotAllowed(req.method().to_string())
+}
+
+/// Builds the state: database (migrated), files, body model, and the started queue.
+pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
+    config.check()?;
+    let keys = config.keys()?;
+    std::fs::create_dir_all(&config.data_dir).map_err(|source| ServeError::Io {
+        what: format!("creating {}", config.data_dir.display()),
+        source,
+    })?;
+    let store = SqliteStore::open(&config.database_url).await?;
+    let files = FsArtifacts::open(&config.data_dir)?;
+    let body_path = config.body_model.clone();
+    let body = tokio::task::spawn_blocking(move || BodyModel::resolve(body_path.as_deref()))
+        .await
+        .map_err(|e| ServeError::Io {
+            what: "loading the body model".into(),
+            source: std::io::Error::other(e),
+        })??;
+    let thread_budget = config.thread_budget();
+    let limits = Limits {
+        max_total_bytes: config.max_capture_bytes,
+        ..Limits::default()
+    };
+    let jobs_config = JobsConfig {
+        workers: config.workers,
+        total_threads: thread_budget,
+        heartbeat: Duration::from_millis(config.heartbeat_ms),
+        lease_timeout: Duration::from_millis(config.lease_timeout_ms),
+        poll: Duration::from_millis(500),
+        retention: (config.artifact_retention_secs > 0)
+            .then(|| Duration::from_secs(config.artifact_retention_secs)),
+        stage_delay: Duration::from_millis(config.stage_delay_ms),
+        capture_limits: limits,
+        owner: format!("{}-{}", std::process::id(), uuid::Uuid::new_v4().simple()),
+    };
+    let store: Arc<dyn JobStore> = Arc::new(store);
+    let files: Arc<dyn ArtifactStore> = Arc::new(files);
+    let jobs = Jobs::new(store.clone(), files.clone(), Arc::new(body), jobs_config);
+    let validation_pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .thread_name(|i| format!("validate-{i}"))
+        .build()?;
+    Ok(AppState(Arc::new(Inner {
+        config,
+        keys,
+        store,
+        files,
+        jobs,
+        validation_pool: Arc::new(validation_pool),
+        http_latency: Histogram::new(&[
+            0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0,
+        ]),
+        thread_budget,
+    })))
+}
+
+/// Runs the server until SIGINT or SIGTERM, on its own tokio runtime.
+pub fn serve(config: ServeConfig) -> Result<(), ServeError> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("recmv-http")
+        .build()
+        .map_err(|source| ServeError::Io {
+            what: "starting the async runtime".into(),
+            source,
+        })?;
+    rt.block_on(run(config))
+}
+
+async fn run(config: ServeConfig) -> Result<(), ServeError> {
+    let bind = config.bind;
+    let state = build(config).await?;
+    state.jobs.start();
+    let listener = tokio::net::TcpListener::bind(bind)
+        .await
+        .map_err(|source| ServeError::Io {
+            what: format!("binding {bind}"),
+            source,
+        })?;
+    let addr = listener.local_addr().map_err(|source| ServeError::Io {
+        what: "reading the bound address".into(),
+        source,
+    })?;
+    tracing::info!(%addr, auth = state.keys.is_some(), threads = state.thread_budget, "listening");
+    // Tests and scripts read the port from this line when they bind port 0.
+    println!("recmv listening on http://{addr}");
+    let app = router(state);
+    axum::serve(listener, app)
+        .with_graceful_shutdown(shutdown())
+        .await
+        .map_err(|source| ServeError::Io {
+            what: "serving".into(),
+            source,
+        })
+}
+
+async fn shutdown() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+    tracing::info!("shutting down; running jobs resume on the next start");
+}
