@@ -1,1 +1,701 @@
 openapi: 3.1.0
+info:
+  title: recmv reconstruction service
+  version: 0.1.0
+  summary: Dynamic 3D garments from a monocular video (REC-MV on CPUs), as jobs.
+  description: |
+    Upload a capture archive, create a job, follow its events, download the glTF.
+
+    Errors are RFC 9457 problem details (`application/problem+json`) whose `type` is stable per kind
+    of error (`/problems/<kind>`, relative to the server). When the server is configured with API keys,
+    every `/v1` route needs `Authorization: Bearer KEY`; each key belongs to a tenant, and a tenant sees
+    only its own captures and jobs (another tenant's id answers 404).
+
+    Every response carries `x-request-id` (the client's, or one the server made).
+  license:
+    name: Apache-2.0
+    identifier: Apache-2.0
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - bearer: []
+tags:
+  - name: captures
+  - name: jobs
+  - name: operations
+paths:
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: healthz
+      summary: Liveness.
+      security: []
+      responses:
+        "200":
+          description: The process serves requests.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Status" }
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: readyz
+      summary: Readiness (the database answers).
+      security: []
+      responses:
+        "200":
+          description: Ready.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Status" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics (queue depth, jobs by state, stage durations, HTTP latency).
+      security: []
+      responses:
+        "200":
+          description: Prometheus text exposition format 0.0.4.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            text/plain:
+              schema: { type: string }
+        "500": { $ref: "#/components/responses/Internal" }
+  /openapi.yaml:
+    get:
+      tags: [operations]
+      operationId: openapi
+      summary: This document.
+      security: []
+      responses:
+        "200":
+          description: The OpenAPI document.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/yaml:
+              schema: { type: string }
+  /v1/captures:
+    post:
+      tags: [captures]
+      operationId: createCapture
+      summary: Upload a capture archive (zip or tar.gz).
+      description: |
+        The body is the archive itself (not multipart). It is streamed to disk, validated, and kept under
+        its content hash: the same bytes always answer the same capture id (200 when it already exists).
+        Bodies over the server's upload limit answer 413.
+      requestBody:
+        required: true
+        content:
+          application/zip:
+            schema: { type: string, contentMediaType: application/zip }
+          application/gzip:
+            schema: { type: string, contentMediaType: application/gzip }
+          application/x-gzip:
+            schema: { type: string }
+          application/x-zip-compressed:
+            schema: { type: string }
+          application/x-tar+gzip:
+            schema: { type: string }
+          application/octet-stream:
+            schema: { type: string }
+      responses:
+        "200":
+          description: The same content was uploaded before; its capture.
+          headers:
+            Location: { $ref: "#/components/headers/CaptureLocation" }
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Capture" }
+        "201":
+          description: Accepted and validated.
+          headers:
+            Location: { $ref: "#/components/headers/CaptureLocation" }
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Capture" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
+        "422": { $ref: "#/components/responses/Unprocessable" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/captures/{capture_id}:
+    parameters:
+      - { $ref: "#/components/parameters/CaptureId" }
+    get:
+      tags: [captures]
+      operationId: getCapture
+      summary: A capture and its summary.
+      responses:
+        "200":
+          description: The capture.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Capture" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs:
+    post:
+      tags: [jobs]
+      operationId: createJob
+      summary: Queue a reconstruction job.
+      description: |
+        With an `Idempotency-Key`, the same key and body answer the same job (with
+        `Idempotent-Replayed: true`); the same key with another body answers 422.
+      parameters:
+        - name: Idempotency-Key
+          in: header
+          required: false
+          description: A unique key per intended job (a UUID is a good one), 1-255 characters.
+          schema: { type: string, minLength: 1, maxLength: 255 }
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/CreateJob" }
+      responses:
+        "202":
+          description: Queued (or the job the Idempotency-Key created before).
+          headers:
+            Location: { $ref: "#/components/headers/JobLocation" }
+            Idempotent-Replayed:
+              description: "`true` when this answers an earlier request with the same key."
+              schema: { type: string, enum: ["true"] }
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Job" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "413": { $ref: "#/components/responses/TooLarge" }
+        "415": { $ref: "#/components/responses/UnsupportedMediaType" }
+        "422": { $ref: "#/components/responses/Unprocessable" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+    get:
+      tags: [jobs]
+      operationId: listJobs
+      summary: The tenant's jobs, newest first.
+      parameters:
+        - name: status
+          in: query
+          required: false
+          schema: { $ref: "#/components/schemas/JobStatus" }
+        - name: limit
+          in: query
+          required: false
+          schema: { type: integer, minimum: 1, maximum: 100, default: 20 }
+        - name: cursor
+          in: query
+          required: false
+          description: "`next_cursor` of the previous page."
+          schema: { type: string, pattern: "^[1-9][0-9]{0,17}$" }
+      responses:
+        "200":
+          description: One page.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/JobPage" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs/{job_id}:
+    parameters:
+      - { $ref: "#/components/parameters/JobId" }
+    get:
+      tags: [jobs]
+      operationId: getJob
+      summary: Status, stage, progress, queue position, ETA, stage times, error, artifacts.
+      responses:
+        "200":
+          description: The job.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Job" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+    delete:
+      tags: [jobs]
+      operationId: deleteJob
+      summary: Remove the job, its events and its artifacts (a running job is stopped first).
+      responses:
+        "204":
+          description: Deleted.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs/{job_id}/cancel:
+    parameters:
+      - { $ref: "#/components/parameters/JobId" }
+    post:
+      tags: [jobs]
+      operationId: cancelJob
+      summary: Cancel a queued or running job.
+      description: A queued job is cancelled at once; a running one stops within a second.
+      responses:
+        "202":
+          description: Cancelled, or cancellation requested (the job's status turns `cancelled`).
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Job" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "409": { $ref: "#/components/responses/Conflict" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs/{job_id}/events:
+    parameters:
+      - { $ref: "#/components/parameters/JobId" }
+    get:
+      tags: [jobs]
+      operationId: jobEvents
+      summary: The job's events as Server-Sent Events.
+      description: |
+        Every event has an `id:` (increasing), an `event:` name (`queued`, `started`, `stage_started`,
+        `stage_finished`, `progress`, `warning`, `artifact`, `retry`, `terminal`) and JSON `data:`
+        (an `Event`). Events are persisted: reconnecting with `Last-Event-ID` replays what was missed,
+        also across server restarts. Comments keep the connection alive. The `terminal` event ends the
+        stream.
+      parameters:
+        - name: Last-Event-ID
+          in: header
+          required: false
+          schema: { type: string, pattern: "^[0-9]{1,18}$" }
+        - name: last_event_id
+          in: query
+          required: false
+          description: The same as Last-Event-ID, for clients that cannot set headers.
+          schema: { type: string, pattern: "^[0-9]{1,18}$" }
+      responses:
+        "200":
+          description: The event stream.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            text/event-stream:
+              schema: { type: string }
+              itemSchema: { $ref: "#/components/schemas/Event" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs/{job_id}/result.glb:
+    parameters:
+      - { $ref: "#/components/parameters/JobId" }
+    get:
+      tags: [jobs]
+      operationId: jobResult
+      summary: All garments, animated, as binary glTF.
+      parameters:
+        - { $ref: "#/components/parameters/Range" }
+        - { $ref: "#/components/parameters/IfNoneMatch" }
+        - { $ref: "#/components/parameters/IfRange" }
+      responses:
+        "200": { $ref: "#/components/responses/Artifact" }
+        "206": { $ref: "#/components/responses/ArtifactPart" }
+        "304": { $ref: "#/components/responses/NotModified" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "409": { $ref: "#/components/responses/Conflict" }
+        "416": { $ref: "#/components/responses/RangeNotSatisfiable" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs/{job_id}/artifacts/{name}:
+    parameters:
+      - { $ref: "#/components/parameters/JobId" }
+      - name: name
+        in: path
+        required: true
+        description: "An artifact name from the job's `artifacts`; it may contain `/` (canonical/skirt.obj)."
+        schema: { type: string, minLength: 1 }
+    get:
+      tags: [jobs]
+      operationId: jobArtifact
+      summary: "One artifact: result.glb, <garment>.glb, canonical/<garment>.obj, meshes.zip, report.json."
+      parameters:
+        - { $ref: "#/components/parameters/Range" }
+        - { $ref: "#/components/parameters/IfNoneMatch" }
+        - { $ref: "#/components/parameters/IfRange" }
+      responses:
+        "200": { $ref: "#/components/responses/Artifact" }
+        "206": { $ref: "#/components/responses/ArtifactPart" }
+        "304": { $ref: "#/components/responses/NotModified" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "409": { $ref: "#/components/responses/Conflict" }
+        "416": { $ref: "#/components/responses/RangeNotSatisfiable" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+      description: An API key from the server's key file (only when the server has one).
+  headers:
+    RequestId:
+      description: The request's id, also on every log line about it.
+      schema: { type: string }
+    JobLocation:
+      description: The job's URL.
+      schema: { type: string }
+    CaptureLocation:
+      description: The capture's URL.
+      schema: { type: string }
+  parameters:
+    JobId:
+      name: job_id
+      in: path
+      required: true
+      schema: { type: string, minLength: 1 }
+    CaptureId:
+      name: capture_id
+      in: path
+      required: true
+      schema: { type: string, minLength: 1 }
+    Range:
+      name: Range
+      in: header
+      required: false
+      description: One byte range, e.g. `bytes=0-1023`, `bytes=1024-` or `bytes=-16`.
+      schema: { type: string }
+    IfNoneMatch:
+      name: If-None-Match
+      in: header
+      required: false
+      schema: { type: string }
+    IfRange:
+      name: If-Range
+      in: header
+      required: false
+      schema: { type: string }
+  responses:
+    Artifact:
+      description: The whole artifact, with its media type (model/gltf-binary, model/obj, application/zip, application/json).
+      headers:
+        ETag: { description: The content's sha256, quoted (strong)., schema: { type: string } }
+        Accept-Ranges: { schema: { type: string, enum: [bytes] } }
+        Content-Length: { schema: { type: integer } }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        model/gltf-binary: { schema: { type: string, contentMediaType: model/gltf-binary } }
+        model/obj: { schema: { type: string } }
+        application/zip: { schema: { type: string } }
+        application/json: { schema: { type: object } }
+    ArtifactPart:
+      description: One byte range of the artifact.
+      headers:
+        ETag: { schema: { type: string } }
+        Content-Range: { schema: { type: string } }
+        Content-Length: { schema: { type: integer } }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        model/gltf-binary: { schema: { type: string } }
+        model/obj: { schema: { type: string } }
+        application/zip: { schema: { type: string } }
+        application/json: { schema: { type: string } }
+    NotModified:
+      description: The client's copy (If-None-Match) is current.
+      headers:
+        ETag: { schema: { type: string } }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+    BadRequest:
+      description: "Malformed request: `malformed-json`, `bad-request`."
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Unauthorized:
+      description: "`unauthorized`: missing or unknown API key."
+      headers:
+        WWW-Authenticate: { schema: { type: string } }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    NotFound:
+      description: "`not-found`, or `route-not-found`."
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Conflict:
+      description: "`job-finished` (nothing to cancel) or `artifact-not-ready`."
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    TooLarge:
+      description: "`payload-too-large` (the body), `capture-too-large` or `capture-too-many-entries` (unpacked)."
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    UnsupportedMediaType:
+      description: "`unsupported-media-type`."
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Unprocessable:
+      description: |
+        `invalid-request`, `unknown-capture`, `idempotency-key-reused`, `capture-invalid` (with
+        `problems`), `capture-unreadable-archive`, `capture-unsafe-entry` (with `entry`).
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    RangeNotSatisfiable:
+      description: "`range-not-satisfiable`."
+      headers:
+        Content-Range: { schema: { type: string } }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Internal:
+      description: "`internal` (logged; no details), `capture-io`, `capture-write`."
+      headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    Unavailable:
+      description: "`overloaded`, `timeout`, `not-ready`; retry after `Retry-After` seconds."
+      headers:
+        Retry-After: { schema: { type: string } }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+  schemas:
+    Status:
+      type: object
+      required: [status]
+      properties:
+        status: { type: string }
+    Problem:
+      type: object
+      description: RFC 9457 problem details.
+      required: [type, title, status, detail]
+      properties:
+        type: { type: string, description: "Stable per kind: /problems/<kind>." }
+        title: { type: string }
+        status: { type: integer, minimum: 100, maximum: 599 }
+        detail: { type: string }
+        problems:
+          type: array
+          description: Every problem found in a capture (capture-invalid).
+          items:
+            type: object
+            required: [file, field, message]
+            properties:
+              file: { type: string }
+              field: { type: [string, "null"] }
+              message: { type: string }
+        entry: { type: string, description: The refused archive entry (capture-unsafe-entry). }
+        limit: { type: integer, description: The limit in bytes that was exceeded. }
+    GarmentType:
+      type: string
+      enum: [short_sleeve_upper, long_sleeve_upper, no_sleeve_upper, tube, dress, skirt, long_pants, short_pants, coat]
+    Preset:
+      type: string
+      enum: [preview, standard, high]
+    JobStatus:
+      type: string
+      enum: [queued, running, succeeded, failed, cancelled]
+    Capture:
+      type: object
+      required: [id, sha256, bytes, format, created_at, summary]
+      properties:
+        id: { type: string }
+        sha256: { type: string, pattern: "^[0-9a-f]{64}$" }
+        bytes: { type: integer, minimum: 0 }
+        format: { type: string, enum: [zip, tar.gz] }
+        created_at: { type: string, format: date-time }
+        summary: { $ref: "#/components/schemas/CaptureSummary" }
+    CaptureSummary:
+      type: object
+      required: [format, frames, image_size, fps, scheme, body_model, garments, frames_with_mask,
+                 frames_with_curve_labels, labels, suggested_garments]
+      properties:
+        format: { type: string, enum: [bundle, rec_mv] }
+        frames: { type: integer, minimum: 1 }
+        image_size:
+          type: array
+          description: "[width, height] in pixels."
+          items: { type: integer }
+          minItems: 2
+          maxItems: 2
+        fps: { type: number }
+        scheme: { type: string }
+        body_model: { type: string }
+        garments:
+          type: array
+          items: { $ref: "#/components/schemas/GarmentType" }
+        frames_with_mask: { type: integer }
+        frames_with_curve_labels: { type: integer }
+        labels:
+          type: array
+          items:
+            type: object
+            required: [label, name, pixel_fraction, person_fraction, frames]
+            properties:
+              label: { type: integer }
+              name: { type: string }
+              pixel_fraction: { type: number }
+              person_fraction: { type: number }
+              frames: { type: integer }
+        suggested_garments:
+          type: array
+          items:
+            type: object
+            required: [garment, evidence]
+            properties:
+              garment: { $ref: "#/components/schemas/GarmentType" }
+              evidence: { type: string }
+    CreateJob:
+      type: object
+      additionalProperties: false
+      required: [capture_id]
+      properties:
+        capture_id: { type: string }
+        garments:
+          type: array
+          description: Garments to reconstruct; empty means the capture's own list.
+          items: { $ref: "#/components/schemas/GarmentType" }
+        preset: { $ref: "#/components/schemas/Preset" }
+        threads:
+          type: [integer, "null"]
+          minimum: 1
+          description: The job's thread budget (its own pool), at most the server's total.
+        options:
+          type: object
+          additionalProperties: false
+          properties:
+            max_attempts: { type: [integer, "null"], minimum: 1, maximum: 10 }
+    Job:
+      type: object
+      required: [id, capture_id, status, garments, preset, threads, options, stage, progress, queue_position,
+                 eta_seconds, stages, attempt, max_attempts, error, created_at, started_at, finished_at,
+                 updated_at, artifacts, links]
+      properties:
+        id: { type: string }
+        capture_id: { type: string }
+        status: { $ref: "#/components/schemas/JobStatus" }
+        garments:
+          type: array
+          items: { $ref: "#/components/schemas/GarmentType" }
+        preset: { $ref: "#/components/schemas/Preset" }
+        threads: { type: integer, minimum: 1 }
+        options: { type: object }
+        stage: { type: [string, "null"], description: The current (or last) stage. }
+        progress: { type: number, minimum: 0, maximum: 1 }
+        queue_position: { type: [integer, "null"], minimum: 1, description: While queued; 1 runs next. }
+        eta_seconds: { type: [number, "null"], description: While running. }
+        stages:
+          type: array
+          description: Finished stages of the current attempt with their wall time.
+          items:
+            type: object
+            required: [stage, seconds]
+            properties:
+              stage: { type: string }
+              seconds: { type: number }
+        attempt: { type: integer, minimum: 0 }
+        max_attempts: { type: integer, minimum: 1 }
+        error:
+          description: The last attempt's error (a problem object) when failed or retrying.
+          oneOf:
+            - { type: "null" }
+            - { $ref: "#/components/schemas/Problem" }
+        created_at: { type: string, format: date-time }
+        started_at: { type: [string, "null"], format: date-time }
+        finished_at: { type: [string, "null"], format: date-time }
+        updated_at: { type: string, format: date-time }
+        artifacts:
+          type: array
+          items: { $ref: "#/components/schemas/ArtifactRef" }
+        links:
+          type: object
+          required: [self, events, cancel, result]
+          properties:
+            self: { type: string }
+            events: { type: string }
+            cancel: { type: string }
+            result: { type: [string, "null"] }
+    ArtifactRef:
+      type: object
+      required: [name, bytes, content_type, sha256, url]
+      properties:
+        name: { type: string }
+        bytes: { type: integer }
+        content_type: { type: string }
+        sha256: { type: string }
+        url: { type: string }
+    JobPage:
+      type: object
+      required: [jobs, next_cursor]
+      properties:
+        jobs:
+          type: array
+          items: { $ref: "#/components/schemas/Job" }
+        next_cursor: { type: [string, "null"] }
+    Event:
+      type: object
+      required: [id, job_id, attempt, kind, data, created_at]
+      properties:
+        id: { type: integer }
+        job_id: { type: string }
+        attempt: { type: integer }
+        kind:
+          type: string
+          enum: [queued, started, stage_started, stage_finished, progress, warning, artifact, retry, terminal]
+        data:
+          type: object
+          description: |
+            stage_started {stage, progress}; stage_finished {stage, seconds, progress};
+            progress {stage, fraction, progress, losses: {name: value}}; warning {message};
+            artifact {name, bytes, content_type, url}; retry {message, attempt, error};
+            terminal {status, error?}.
+        created_at: { type: string, format: date-time }
