@@ -51,13 +51,14 @@ fn parse_range(value: &str, len: u64) -> Option<Result<(u64, u64), ()>> {
         }
         (false, _) => {
             let start: u64 = a.parse().ok()?;
-            let end: u64 = if b.is_empty() { len.saturating_sub(1) } else { b.parse().ok()? };
-            if end < start {
+            let end: Option<u64> = if b.is_empty() { None } else { Some(b.parse().ok()?) };
+            if end.is_some_and(|e| e < start) {
                 return None;
             }
             if start >= len {
                 return Some(Err(()));
             }
+            let end = end.unwrap_or(len - 1);
             (start, end.min(len - 1))
         }
     };
@@ -161,5 +162,6 @@ mod tests {
         assert_eq!(parse_range("bytes=0-1,5-6", 100), None);
         assert_eq!(parse_range("items=0-1", 100), None);
         assert_eq!(parse_range("bytes=9-3", 100), None);
+        assert_eq!(parse_range("bytes=110-", 100), Some(Err(())));
     }
 }
