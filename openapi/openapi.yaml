@@ -81,7 +81,7 @@ paths:
             x-request-id: { $ref: "#/components/headers/RequestId" }
           content:
             application/yaml:
-              schema: { type: string }
+              schema: { type: object }
   /v1/captures:
     post:
       tags: [captures]

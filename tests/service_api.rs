@@ -39,7 +39,10 @@ async fn upload_job_events_and_result() {
         .iter()
         .map(|l| l["name"].as_str().unwrap())
         .collect();
-    assert!(labels.contains(&"upper-clothes") && labels.contains(&"pants"), "{labels:?}");
+    assert!(
+        labels.contains(&"upper-clothes") && labels.contains(&"pants"),
+        "{labels:?}"
+    );
     assert!(cap["summary"]["suggested_garments"].is_array());
 
     // The same bytes give the same capture; the same content as tar.gz is another upload.
@@ -51,7 +54,10 @@ async fn upload_job_events_and_result() {
         .await
         .unwrap();
     assert_eq!(again.status(), 200);
-    assert_eq!(again.json::<serde_json::Value>().await.unwrap()["id"], id.as_str());
+    assert_eq!(
+        again.json::<serde_json::Value>().await.unwrap()["id"],
+        id.as_str()
+    );
     let tgz = c
         .post(s.url("/v1/captures"))
         .header("content-type", "application/gzip")
@@ -63,7 +69,14 @@ async fn upload_job_events_and_result() {
     let tgz: serde_json::Value = tgz.json().await.unwrap();
     assert_eq!(tgz["format"], "tar.gz");
     assert_ne!(tgz["id"], id.as_str());
-    let got: serde_json::Value = c.get(s.url(&location)).send().await.unwrap().json().await.unwrap();
+    let got: serde_json::Value = c
+        .get(s.url(&location))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(got["sha256"], cap["sha256"]);
 
     let r = c
@@ -79,7 +92,14 @@ async fn upload_job_events_and_result() {
     assert_eq!(job_url, format!("/v1/jobs/{job_id}"));
     assert!(["queued", "running"].contains(&job["status"].as_str().unwrap()));
 
-    let events = follow(&c, &s.url(&format!("{job_url}/events")), None, Duration::from_secs(120), |_| false).await;
+    let events = follow(
+        &c,
+        &s.url(&format!("{job_url}/events")),
+        None,
+        Duration::from_secs(120),
+        |_| false,
+    )
+    .await;
     let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
     assert_eq!(kinds.first(), Some(&"queued"));
     assert_eq!(kinds.last(), Some(&"terminal"), "{kinds:?}");
@@ -99,13 +119,26 @@ async fn upload_job_events_and_result() {
         .filter(|e| e.kind == "artifact")
         .map(|e| e.data["data"]["name"].as_str().unwrap())
         .collect();
-    for n in ["result.glb", "long_pants.glb", "canonical/long_sleeve_upper.obj", "meshes.zip", "report.json"] {
+    for n in [
+        "result.glb",
+        "long_pants.glb",
+        "canonical/long_sleeve_upper.obj",
+        "meshes.zip",
+        "report.json",
+    ] {
         assert!(artifacts.contains(&n), "{n} not in {artifacts:?}");
     }
 
     // A reconnect with Last-Event-ID replays exactly what came after it.
     let middle = events[events.len() / 2].id;
-    let replay = follow(&c, &s.url(&format!("{job_url}/events")), Some(middle), Duration::from_secs(10), |_| false).await;
+    let replay = follow(
+        &c,
+        &s.url(&format!("{job_url}/events")),
+        Some(middle),
+        Duration::from_secs(10),
+        |_| false,
+    )
+    .await;
     let expected: Vec<i64> = events.iter().map(|e| e.id).filter(|&i| i > middle).collect();
     assert_eq!(replay.iter().map(|e| e.id).collect::<Vec<_>>(), expected);
 
@@ -115,11 +148,20 @@ async fn upload_job_events_and_result() {
     assert_eq!(job["attempt"], 1);
     assert_eq!(job["queue_position"], serde_json::Value::Null);
     assert_eq!(job["error"], serde_json::Value::Null);
-    let stages: Vec<&str> = job["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    let stages: Vec<&str> = job["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["stage"].as_str().unwrap())
+        .collect();
     assert_eq!(stages, ["templates", "pose", "report"]);
     assert_eq!(job["links"]["result"], format!("{job_url}/result.glb"));
 
-    let r = c.get(s.url(&format!("{job_url}/result.glb"))).send().await.unwrap();
+    let r = c
+        .get(s.url(&format!("{job_url}/result.glb")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 200);
     assert_eq!(r.headers()["content-type"], "model/gltf-binary");
     assert_eq!(r.headers()["accept-ranges"], "bytes");
@@ -128,7 +170,13 @@ async fn upload_job_events_and_result() {
     let decoded = recmv::export::read_glb(&glb).unwrap();
     assert_eq!(decoded.garments.len(), 2);
     assert!(decoded.garments.iter().all(|g| g.frames.len() == 3));
-    let listed = job["artifacts"].as_array().unwrap().iter().find(|a| a["name"] == "result.glb").unwrap().clone();
+    let listed = job["artifacts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["name"] == "result.glb")
+        .unwrap()
+        .clone();
     assert_eq!(listed["bytes"], glb.len());
     assert_eq!(etag, format!("\"{}\"", listed["sha256"].as_str().unwrap()));
 
@@ -146,7 +194,10 @@ async fn upload_job_events_and_result() {
         .await
         .unwrap();
     assert_eq!(r.status(), 206);
-    assert_eq!(r.headers()["content-range"], format!("bytes 0-3/{}", glb.len()).as_str());
+    assert_eq!(
+        r.headers()["content-range"],
+        format!("bytes 0-3/{}", glb.len()).as_str()
+    );
     assert_eq!(&r.bytes().await.unwrap()[..], b"glTF");
     let r = c
         .get(s.url(&format!("{job_url}/result.glb")))
@@ -164,22 +215,56 @@ async fn upload_job_events_and_result() {
     assert_eq!(r.status(), 200);
     assert_eq!(r.headers()["content-type"], "model/obj");
     assert!(r.text().await.unwrap().contains("\nf "));
-    let r = c.get(s.url(&format!("{job_url}/artifacts/report.json"))).send().await.unwrap();
+    let r = c
+        .get(s.url(&format!("{job_url}/artifacts/report.json")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.headers()["content-type"], "application/json");
     assert_eq!(r.json::<serde_json::Value>().await.unwrap()["frames"], 3);
-    let r = c.get(s.url(&format!("{job_url}/artifacts/..%2Frecmv.db"))).send().await.unwrap();
+    let r = c
+        .get(s.url(&format!("{job_url}/artifacts/..%2Frecmv.db")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 404);
 
-    let list: serde_json::Value = c.get(s.url("/v1/jobs?status=succeeded")).send().await.unwrap().json().await.unwrap();
+    let list: serde_json::Value = c
+        .get(s.url("/v1/jobs?status=succeeded"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(list["jobs"][0]["id"], job_id.as_str());
-    let list: serde_json::Value = c.get(s.url("/v1/jobs?status=queued")).send().await.unwrap().json().await.unwrap();
+    let list: serde_json::Value = c
+        .get(s.url("/v1/jobs?status=queued"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(list["jobs"], json!([]));
 
-    let metrics = c.get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    assert!(metrics.contains("recmv_jobs{status=\"succeeded\"} 1"), "{metrics}");
+    let metrics = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains("recmv_jobs{status=\"succeeded\"} 1"),
+        "{metrics}"
+    );
     assert!(metrics.contains("recmv_queue_depth 0"));
     assert!(metrics.contains("recmv_stage_duration_seconds_count{stage=\"pose\"} 1"));
-    assert!(metrics.contains("recmv_http_request_duration_seconds_bucket{method=\"GET\",route=\"/v1/jobs/{job_id}\",status=\"200\""));
+    assert!(metrics.contains(
+        "recmv_http_request_duration_seconds_bucket{method=\"GET\",route=\"/v1/jobs/{job_id}\",status=\"200\""
+    ));
 
     // A dashboard on another origin may poll and follow events.
     let r = c
@@ -191,9 +276,21 @@ async fn upload_job_events_and_result() {
         .await
         .unwrap();
     assert_eq!(r.headers()["access-control-allow-origin"], "http://dash.example");
-    let r = c.get(s.url("/v1/jobs")).header("origin", "http://evil.example").send().await.unwrap();
+    let r = c
+        .get(s.url("/v1/jobs"))
+        .header("origin", "http://evil.example")
+        .send()
+        .await
+        .unwrap();
     assert!(!r.headers().contains_key("access-control-allow-origin"));
-    let spec = c.get(s.url("/openapi.yaml")).send().await.unwrap().text().await.unwrap();
+    let spec = c
+        .get(s.url("/openapi.yaml"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(spec.starts_with("openapi: 3.1"));
     assert_eq!(c.get(s.url("/readyz")).send().await.unwrap().status(), 200);
 }
@@ -210,7 +307,14 @@ async fn idempotency_pagination_cancel_and_delete() {
     let send = |key: &'static str, body: serde_json::Value| {
         let c = c.clone();
         let url = s.url("/v1/jobs");
-        async move { c.post(url).header("idempotency-key", key).json(&body).send().await.unwrap() }
+        async move {
+            c.post(url)
+                .header("idempotency-key", key)
+                .json(&body)
+                .send()
+                .await
+                .unwrap()
+        }
     };
     let first = send("key-1", body.clone()).await;
     assert_eq!(first.status(), 202);
@@ -218,8 +322,15 @@ async fn idempotency_pagination_cancel_and_delete() {
     let replay = send("key-1", body.clone()).await;
     assert_eq!(replay.status(), 202);
     assert_eq!(replay.headers()["idempotent-replayed"], "true");
-    assert_eq!(replay.json::<serde_json::Value>().await.unwrap()["id"], first["id"]);
-    let other = send("key-1", json!({ "capture_id": cap, "preset": "high", "garments": ["skirt"] })).await;
+    assert_eq!(
+        replay.json::<serde_json::Value>().await.unwrap()["id"],
+        first["id"]
+    );
+    let other = send(
+        "key-1",
+        json!({ "capture_id": cap, "preset": "high", "garments": ["skirt"] }),
+    )
+    .await;
     assert_eq!(other.status(), 422);
     let p: serde_json::Value = other.json().await.unwrap();
     assert_eq!(p["type"], "/problems/idempotency-key-reused");
@@ -238,9 +349,24 @@ async fn idempotency_pagination_cancel_and_delete() {
     assert_eq!(t["status"], "queued");
     assert_eq!(t["queue_position"], 2);
 
-    let page1: serde_json::Value = c.get(s.url("/v1/jobs?limit=2")).send().await.unwrap().json().await.unwrap();
-    let ids1: Vec<&str> = page1["jobs"].as_array().unwrap().iter().map(|j| j["id"].as_str().unwrap()).collect();
-    assert_eq!(ids1, [third["id"].as_str().unwrap(), second["id"].as_str().unwrap()]);
+    let page1: serde_json::Value = c
+        .get(s.url("/v1/jobs?limit=2"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let ids1: Vec<&str> = page1["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        ids1,
+        [third["id"].as_str().unwrap(), second["id"].as_str().unwrap()]
+    );
     let cursor = page1["next_cursor"].as_str().unwrap();
     let page2: serde_json::Value = c
         .get(s.url(&format!("/v1/jobs?limit=2&cursor={cursor}")))
@@ -250,7 +376,12 @@ async fn idempotency_pagination_cancel_and_delete() {
         .json()
         .await
         .unwrap();
-    let ids2: Vec<&str> = page2["jobs"].as_array().unwrap().iter().map(|j| j["id"].as_str().unwrap()).collect();
+    let ids2: Vec<&str> = page2["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
     assert_eq!(ids2, [first["id"].as_str().unwrap()]);
     assert_eq!(page2["next_cursor"], serde_json::Value::Null);
     let bad = c.get(s.url("/v1/jobs?limit=0")).send().await.unwrap();
@@ -265,27 +396,52 @@ async fn idempotency_pagination_cancel_and_delete() {
         .await
         .unwrap();
     assert_eq!(r.status(), 202);
-    assert_eq!(r.json::<serde_json::Value>().await.unwrap()["status"], "cancelled");
+    assert_eq!(
+        r.json::<serde_json::Value>().await.unwrap()["status"],
+        "cancelled"
+    );
 
     // Cancel the running one while it sleeps after its first stage: it stops within a second.
     let first_url = format!("/v1/jobs/{}", first["id"].as_str().unwrap());
-    let seen = follow(&c, &s.url(&format!("{first_url}/events")), None, Duration::from_secs(60), |e| {
-        e.kind == "stage_finished"
-    })
+    let seen = follow(
+        &c,
+        &s.url(&format!("{first_url}/events")),
+        None,
+        Duration::from_secs(60),
+        |e| e.kind == "stage_finished",
+    )
     .await;
     let last = seen.last().unwrap().id;
     let t0 = Instant::now();
-    let r = c.post(s.url(&format!("{first_url}/cancel"))).send().await.unwrap();
+    let r = c
+        .post(s.url(&format!("{first_url}/cancel")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 202);
-    let rest = follow(&c, &s.url(&format!("{first_url}/events")), Some(last), Duration::from_secs(10), |_| false).await;
+    let rest = follow(
+        &c,
+        &s.url(&format!("{first_url}/events")),
+        Some(last),
+        Duration::from_secs(10),
+        |_| false,
+    )
+    .await;
     let elapsed = t0.elapsed();
     let terminal = rest.last().unwrap();
     assert_eq!(terminal.kind, "terminal");
     assert_eq!(terminal.data["data"]["status"], "cancelled");
     assert!(elapsed < Duration::from_secs(1), "cancel took {elapsed:?}");
-    let again = c.post(s.url(&format!("{first_url}/cancel"))).send().await.unwrap();
+    let again = c
+        .post(s.url(&format!("{first_url}/cancel")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(again.status(), 409);
-    assert_eq!(again.json::<serde_json::Value>().await.unwrap()["type"], "/problems/job-finished");
+    assert_eq!(
+        again.json::<serde_json::Value>().await.unwrap()["type"],
+        "/problems/job-finished"
+    );
 
     // Delete removes the job, its events and its files.
     let job_dir = s.data.join("jobs").join(first["id"].as_str().unwrap());
@@ -297,7 +453,14 @@ async fn idempotency_pagination_cancel_and_delete() {
     assert!(!job_dir.exists());
     // The second job runs next; delete it while it runs.
     let second_url = format!("/v1/jobs/{}", second["id"].as_str().unwrap());
-    follow(&c, &s.url(&format!("{second_url}/events")), None, Duration::from_secs(60), |e| e.kind == "started").await;
+    follow(
+        &c,
+        &s.url(&format!("{second_url}/events")),
+        None,
+        Duration::from_secs(60),
+        |e| e.kind == "started",
+    )
+    .await;
     assert_eq!(c.delete(s.url(&second_url)).send().await.unwrap().status(), 204);
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(!s.data.join("jobs").join(second["id"].as_str().unwrap()).exists());
@@ -318,7 +481,13 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
         let c = c.clone();
         let url = s.url("/v1/captures");
         async move {
-            let r = c.post(url).header("content-type", ct).body(body).send().await.unwrap();
+            let r = c
+                .post(url)
+                .header("content-type", ct)
+                .body(body)
+                .send()
+                .await
+                .unwrap();
             let status = r.status().as_u16();
             assert_eq!(r.headers()["content-type"], "application/problem+json");
             let p: serde_json::Value = r.json().await.unwrap();
@@ -331,12 +500,18 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
     let mut corrupt = b"PK\x03\x04".to_vec();
     corrupt.extend(std::iter::repeat_n(7u8, 500));
     let (st, p) = post("application/zip", corrupt).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/capture-unreadable-archive"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/capture-unreadable-archive")
+    );
 
     let mut evil = good.clone();
     evil.push(("../evil.txt".into(), b"x".to_vec()));
     let (st, p) = post("application/zip", zip_of(&evil)).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/capture-unsafe-entry"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/capture-unsafe-entry")
+    );
     assert!(p["entry"].as_str().unwrap().contains(".."));
 
     let mut bomb = good.clone();
@@ -344,17 +519,39 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
     let bomb = zip_of(&bomb);
     assert!(bomb.len() < 2_000_000);
     let (st, p) = post("application/zip", bomb).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (413, "/problems/capture-too-large"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (413, "/problems/capture-too-large")
+    );
 
-    let no_json: Vec<(String, Vec<u8>)> = good.iter().filter(|(n, _)| n != "capture.json").cloned().collect();
+    let no_json: Vec<(String, Vec<u8>)> = good
+        .iter()
+        .filter(|(n, _)| n != "capture.json")
+        .cloned()
+        .collect();
     let (st, p) = post("application/zip", zip_of(&no_json)).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/capture-invalid"));
-    assert!(p["problems"][0]["file"].as_str().unwrap().contains("capture.json"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/capture-invalid")
+    );
+    assert!(
+        p["problems"][0]["file"]
+            .as_str()
+            .unwrap()
+            .contains("capture.json")
+    );
 
     // capture.json lists 3 frames, the archive has 2 images.
-    let short: Vec<(String, Vec<u8>)> = good.iter().filter(|(n, _)| n != "frames/000002.png").cloned().collect();
+    let short: Vec<(String, Vec<u8>)> = good
+        .iter()
+        .filter(|(n, _)| n != "frames/000002.png")
+        .cloned()
+        .collect();
     let (st, p) = post("application/zip", zip_of(&short)).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/capture-invalid"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/capture-invalid")
+    );
     assert!(p.to_string().contains("frames/000002.png"), "{p}");
 
     // A pose number that is not a finite 32-bit float (JSON cannot spell NaN; 1e39 overflows f32).
@@ -371,13 +568,18 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
         })
         .collect();
     let (st, p) = post("application/zip", zip_of(&nan)).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/capture-invalid"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/capture-invalid")
+    );
     assert!(p["problems"].to_string().contains("frames[1].pose"), "{p}");
     let literal_nan: Vec<(String, Vec<u8>)> = good
         .iter()
         .map(|(n, b)| {
             if n == "capture.json" {
-                let text = String::from_utf8(b.clone()).unwrap().replacen("\"fps\": 25.0", "\"fps\": NaN", 1);
+                let text = String::from_utf8(b.clone())
+                    .unwrap()
+                    .replacen("\"fps\": 25.0", "\"fps\": NaN", 1);
                 (n.clone(), text.into_bytes())
             } else {
                 (n.clone(), b.clone())
@@ -385,19 +587,35 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
         })
         .collect();
     let (st, p) = post("application/zip", zip_of(&literal_nan)).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/capture-invalid"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/capture-invalid")
+    );
 
     let (st, p) = post("text/plain", zip_of(&good)).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (415, "/problems/unsupported-media-type"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (415, "/problems/unsupported-media-type")
+    );
 
-    let big: Vec<u8> = (0..3_000_000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+    let big: Vec<u8> = (0..3_000_000u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+        .collect();
     let (st, p) = post("application/zip", big).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (413, "/problems/payload-too-large"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (413, "/problems/payload-too-large")
+    );
     assert_eq!(p["limit"], 2_000_000);
 
     // Nothing of the refused uploads remains.
     assert_eq!(count_rows(&s.data, "capture").await, 0);
-    assert!(std::fs::read_dir(s.data.join("captures")).unwrap().next().is_none());
+    assert!(
+        std::fs::read_dir(s.data.join("captures"))
+            .unwrap()
+            .next()
+            .is_none()
+    );
     assert!(std::fs::read_dir(s.data.join("tmp")).unwrap().next().is_none());
 
     let cap = upload(&c, &s, zip_of(&good)).await;
@@ -412,15 +630,27 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
         }
     };
     let (st, p) = job(json!({ "capture_id": cap, "garments": ["hat"] })).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/invalid-request"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/invalid-request")
+    );
     assert!(p["detail"].as_str().unwrap().contains("hat"), "{p}");
     let (st, p) = job(json!({ "capture_id": "cap_nope", "preset": "preview" })).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/unknown-capture"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/unknown-capture")
+    );
     let (st, p) = job(json!({ "capture_id": cap, "threads": 99 })).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/invalid-request"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/invalid-request")
+    );
     assert!(p["detail"].as_str().unwrap().contains("threads"));
     let (st, p) = job(json!({ "capture_id": cap, "preset": "fastest" })).await;
-    assert_eq!((st, p["type"].as_str().unwrap()), (422, "/problems/invalid-request"));
+    assert_eq!(
+        (st, p["type"].as_str().unwrap()),
+        (422, "/problems/invalid-request")
+    );
     let (st, _) = job(json!({ "capture_id": cap, "colour": "red" })).await;
     assert_eq!(st, 422);
     let r = c
@@ -431,16 +661,31 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
         .await
         .unwrap();
     assert_eq!(r.status(), 400);
-    assert_eq!(r.json::<serde_json::Value>().await.unwrap()["type"], "/problems/malformed-json");
-    let r = c.post(s.url("/v1/jobs")).header("content-type", "text/plain").body("{}").send().await.unwrap();
+    assert_eq!(
+        r.json::<serde_json::Value>().await.unwrap()["type"],
+        "/problems/malformed-json"
+    );
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .header("content-type", "text/plain")
+        .body("{}")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 415);
     assert_eq!(count_rows(&s.data, "job").await, 0);
 
     let r = c.get(s.url("/v1/jobs/nope")).send().await.unwrap();
     assert_eq!(r.status(), 404);
-    assert_eq!(r.json::<serde_json::Value>().await.unwrap()["type"], "/problems/not-found");
+    assert_eq!(
+        r.json::<serde_json::Value>().await.unwrap()["type"],
+        "/problems/not-found"
+    );
     let r = c.get(s.url("/v2/else")).send().await.unwrap();
-    assert_eq!(r.json::<serde_json::Value>().await.unwrap()["type"], "/problems/route-not-found");
+    assert_eq!(
+        r.json::<serde_json::Value>().await.unwrap()["type"],
+        "/problems/route-not-found"
+    );
     let r = c.put(s.url("/v1/jobs")).send().await.unwrap();
     assert_eq!(r.status(), 405);
     assert_eq!(r.headers()["content-type"], "application/problem+json");
@@ -463,8 +708,16 @@ async fn api_keys_and_tenants() {
         }
         let r = r.send().await.unwrap();
         assert_eq!(r.status(), 401, "{auth:?}");
-        assert!(r.headers()["www-authenticate"].to_str().unwrap().starts_with("Bearer"));
-        assert_eq!(r.json::<serde_json::Value>().await.unwrap()["type"], "/problems/unauthorized");
+        assert!(
+            r.headers()["www-authenticate"]
+                .to_str()
+                .unwrap()
+                .starts_with("Bearer")
+        );
+        assert_eq!(
+            r.json::<serde_json::Value>().await.unwrap()["type"],
+            "/problems/unauthorized"
+        );
     }
     assert_eq!(c.get(s.url("/healthz")).send().await.unwrap().status(), 200);
 
@@ -479,9 +732,16 @@ async fn api_keys_and_tenants() {
     assert_eq!(r.status(), 201);
     let cap: serde_json::Value = r.json().await.unwrap();
     let cap_id = cap["id"].as_str().unwrap();
-    let r = bob(c.get(s.url(&format!("/v1/captures/{cap_id}")))).send().await.unwrap();
+    let r = bob(c.get(s.url(&format!("/v1/captures/{cap_id}"))))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 404);
-    let r = bob(c.post(s.url("/v1/jobs"))).json(&json!({ "capture_id": cap_id })).send().await.unwrap();
+    let r = bob(c.post(s.url("/v1/jobs")))
+        .json(&json!({ "capture_id": cap_id }))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 422);
     let r = alice(c.post(s.url("/v1/jobs")))
         .json(&json!({ "capture_id": cap_id, "preset": "preview" }))
@@ -491,14 +751,41 @@ async fn api_keys_and_tenants() {
     assert_eq!(r.status(), 202);
     let job: serde_json::Value = r.json().await.unwrap();
     let job_url = format!("/v1/jobs/{}", job["id"].as_str().unwrap());
-    for path in [job_url.clone(), format!("{job_url}/events"), format!("{job_url}/result.glb")] {
-        assert_eq!(bob(c.get(s.url(&path))).send().await.unwrap().status(), 404, "{path}");
+    for path in [
+        job_url.clone(),
+        format!("{job_url}/events"),
+        format!("{job_url}/result.glb"),
+    ] {
+        assert_eq!(
+            bob(c.get(s.url(&path))).send().await.unwrap().status(),
+            404,
+            "{path}"
+        );
     }
-    assert_eq!(bob(c.post(s.url(&format!("{job_url}/cancel")))).send().await.unwrap().status(), 404);
+    assert_eq!(
+        bob(c.post(s.url(&format!("{job_url}/cancel"))))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        404
+    );
     assert_eq!(bob(c.delete(s.url(&job_url))).send().await.unwrap().status(), 404);
-    let list: serde_json::Value = bob(c.get(s.url("/v1/jobs"))).send().await.unwrap().json().await.unwrap();
+    let list: serde_json::Value = bob(c.get(s.url("/v1/jobs")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(list["jobs"], json!([]));
-    let list: serde_json::Value = alice(c.get(s.url("/v1/jobs"))).send().await.unwrap().json().await.unwrap();
+    let list: serde_json::Value = alice(c.get(s.url("/v1/jobs")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(list["jobs"][0]["id"], job["id"]);
     assert_eq!(alice(c.get(s.url(&job_url))).send().await.unwrap().status(), 200);
 
@@ -511,5 +798,7 @@ async fn api_keys_and_tenants() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to listen on 0.0.0.0:0 without API keys"));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("refusing to listen on 0.0.0.0:0 without API keys")
+    );
 }

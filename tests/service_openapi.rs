@@ -41,8 +41,14 @@ fn router_and_spec_agree() {
     let router: BTreeSet<(String, String)> = recmv::service::routes().into_iter().collect();
     let missing_in_spec: Vec<_> = router.difference(&spec).collect();
     let missing_in_router: Vec<_> = spec.difference(&router).collect();
-    assert!(missing_in_spec.is_empty(), "routes the spec does not describe: {missing_in_spec:?}");
-    assert!(missing_in_router.is_empty(), "spec operations the router lacks: {missing_in_router:?}");
+    assert!(
+        missing_in_spec.is_empty(),
+        "routes the spec does not describe: {missing_in_spec:?}"
+    );
+    assert!(
+        missing_in_router.is_empty(),
+        "spec operations the router lacks: {missing_in_router:?}"
+    );
     assert!(router.len() >= 14);
 }
 
@@ -52,15 +58,30 @@ async fn live_server_serves_every_spec_route() {
     let s = Server::start(dir.path(), &[]);
     let c = client();
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.yaml")).unwrap();
-    assert_eq!(c.get(s.url("/openapi.yaml")).send().await.unwrap().text().await.unwrap(), text);
+    assert_eq!(
+        c.get(s.url("/openapi.yaml"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap(),
+        text
+    );
     for (method, path) in spec_routes(&text) {
-        let concrete = path.replace("{job_id}", "nojob").replace("{capture_id}", "nocap").replace("{name}", "x");
+        let concrete = path
+            .replace("{job_id}", "nojob")
+            .replace("{capture_id}", "nocap")
+            .replace("{name}", "x");
         let m = reqwest::Method::from_bytes(method.to_ascii_uppercase().as_bytes()).unwrap();
         let r = c.request(m, s.url(&concrete)).send().await.unwrap();
         let status = r.status().as_u16();
         let body = r.text().await.unwrap();
         assert_ne!(status, 405, "{method} {path}");
-        assert!(!body.contains("/problems/route-not-found"), "{method} {path}: {body}");
+        assert!(
+            !body.contains("/problems/route-not-found"),
+            "{method} {path}: {body}"
+        );
         assert!(status < 500, "{method} {path}: {status} {body}");
     }
 }

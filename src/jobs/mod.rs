@@ -21,9 +21,7 @@ use crate::body::BodyModel;
 use crate::capture::{self, CaptureError, Limits};
 use crate::garment::GarmentType;
 use crate::recon::{self, CancelToken, DirCheckpoints, Preset, ProgressEvent, ReconError, ReconOptions};
-use crate::store::{
-    ArtifactRecord, ArtifactStore, Finish, JobRecord, JobStore, StoreError, now_ms,
-};
+use crate::store::{ArtifactRecord, ArtifactStore, Finish, JobRecord, JobStore, StoreError, now_ms};
 
 use metrics::{Histogram, label_value};
 
@@ -182,7 +180,9 @@ impl Jobs {
             wake: Notify::new(),
             claim_lock: tokio::sync::Mutex::new(()),
             running: Mutex::new(HashMap::new()),
-            stage_seconds: Histogram::new(&[0.1, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0, 1800.0, 7200.0]),
+            stage_seconds: Histogram::new(&[
+                0.1, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 300.0, 1800.0, 7200.0,
+            ]),
         })
     }
 
@@ -250,7 +250,8 @@ impl Jobs {
         loop {
             match self.try_claim().await {
                 Ok(Some((job, permit))) => {
-                    let span = tracing::info_span!("job", id = %job.id, attempt = job.attempt, worker = index);
+                    let span =
+                        tracing::info_span!("job", id = %job.id, attempt = job.attempt, worker = index);
                     self.run_job(job).instrument(span).await;
                     drop(permit);
                 }
@@ -274,7 +275,11 @@ impl Jobs {
         if free == 0 {
             return Ok(None);
         }
-        let Some(job) = self.store.claim(&self.config.owner, free as i64, now_ms()).await? else {
+        let Some(job) = self
+            .store
+            .claim(&self.config.owner, free as i64, now_ms())
+            .await?
+        else {
             return Ok(None);
         };
         let threads = (job.threads.max(1) as usize).min(free);
@@ -285,7 +290,11 @@ impl Jobs {
     }
 
     async fn persist(&self, job_id: &str, attempt: i64, kind: &str, data: serde_json::Value) {
-        match self.store.append_event(job_id, attempt, kind, data, now_ms()).await {
+        match self
+            .store
+            .append_event(job_id, attempt, kind, data, now_ms())
+            .await
+        {
             Ok(_) => self.announce(Notice::Events {
                 job_id: job_id.to_string(),
             }),
@@ -373,7 +382,9 @@ impl Jobs {
                     }
                 }
                 match &result {
-                    Ok(_) => tracing::info!(job = %job.id, seconds = started.elapsed().as_secs_f64(), "job succeeded"),
+                    Ok(_) => {
+                        tracing::info!(job = %job.id, seconds = started.elapsed().as_secs_f64(), "job succeeded")
+                    }
                     Err(e) => tracing::warn!(job = %job.id, error = %e, "job attempt ended"),
                 }
             }
@@ -459,7 +470,10 @@ impl Jobs {
                 if let Err(e) = self.store.set_progress(&job.id, job.attempt, stage, p).await {
                     tracing::warn!(job = %job.id, error = %e, "progress update failed");
                 }
-                ("stage_started", serde_json::json!({ "stage": stage, "progress": p }))
+                (
+                    "stage_started",
+                    serde_json::json!({ "stage": stage, "progress": p }),
+                )
             }
             ProgressEvent::StageFinished { stage, seconds } => {
                 tracker.finished += 1;
@@ -467,7 +481,11 @@ impl Jobs {
                 self.stage_seconds
                     .observe(&format!("stage=\"{}\"", label_value(stage)), *seconds);
                 let p = tracker.overall();
-                if let Err(e) = self.store.stage_finished(&job.id, job.attempt, stage, *seconds).await {
+                if let Err(e) = self
+                    .store
+                    .stage_finished(&job.id, job.attempt, stage, *seconds)
+                    .await
+                {
                     tracing::warn!(job = %job.id, error = %e, "stage time update failed");
                 }
                 if let Err(e) = self.store.set_progress(&job.id, job.attempt, stage, p).await {
@@ -533,7 +551,8 @@ impl Jobs {
         let Some(retention) = self.config.retention else {
             return;
         };
-        let mut tick = tokio::time::interval(Duration::from_secs(60).min(retention.max(Duration::from_secs(1))));
+        let mut tick =
+            tokio::time::interval(Duration::from_secs(60).min(retention.max(Duration::from_secs(1))));
         loop {
             tick.tick().await;
             let before = now_ms() - retention.as_millis() as i64;
@@ -569,7 +588,9 @@ impl Jobs {
             Err(e) => tracing::warn!(job = id, error = %e, "removing the job's files failed"),
             Ok(Ok(())) => {}
         }
-        self.announce(Notice::Deleted { job_id: id.to_string() });
+        self.announce(Notice::Deleted {
+            job_id: id.to_string(),
+        });
         Ok(true)
     }
 }
@@ -660,7 +681,9 @@ impl recon::ProgressSink for ChannelSink {
             // The configured testing delay, in slices so a cancel still lands within 50 ms.
             let end = Instant::now() + self.stage_delay;
             while Instant::now() < end && !self.cancel.is_cancelled() {
-                std::thread::sleep(Duration::from_millis(50).min(end.saturating_duration_since(Instant::now())));
+                std::thread::sleep(
+                    Duration::from_millis(50).min(end.saturating_duration_since(Instant::now())),
+                );
             }
         }
     }

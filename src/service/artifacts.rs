@@ -65,7 +65,13 @@ fn parse_range(value: &str, len: u64) -> Option<Result<(u64, u64), ()>> {
     Some(Ok(range))
 }
 
-async fn serve(app: &AppState, tenant: &Tenant, headers: &HeaderMap, id: &str, name: &str) -> ApiResult<Response> {
+async fn serve(
+    app: &AppState,
+    tenant: &Tenant,
+    headers: &HeaderMap,
+    id: &str,
+    name: &str,
+) -> ApiResult<Response> {
     let job = app
         .store
         .get_job(&tenant.0, id)
@@ -97,7 +103,10 @@ async fn serve(app: &AppState, tenant: &Tenant, headers: &HeaderMap, id: &str, n
     if let Ok(v) = HeaderValue::from_str(&etag) {
         resp_headers.insert(header::ETAG, v);
     }
-    resp_headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("private, max-age=0, must-revalidate"));
+    resp_headers.insert(
+        header::CACHE_CONTROL,
+        HeaderValue::from_static("private, max-age=0, must-revalidate"),
+    );
     let file_name = artifact.name.rsplit('/').next().unwrap_or("artifact");
     if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{file_name}\"")) {
         resp_headers.insert(header::CONTENT_DISPOSITION, v);

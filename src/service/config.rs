@@ -87,9 +87,7 @@ pub enum ConfigError {
     KeyLine { path: String, line: usize },
     #[error("{path}: no API keys in the file")]
     NoKeys { path: String },
-    #[error(
-        "refusing to listen on {0} without API keys: pass --api-keys FILE, or bind a loopback address"
-    )]
+    #[error("refusing to listen on {0} without API keys: pass --api-keys FILE, or bind a loopback address")]
     PublicWithoutKeys(SocketAddr),
     #[error("{0}")]
     Invalid(String),
@@ -194,7 +192,10 @@ mod tests {
         assert_eq!(keys.tenant("k2"), Some("bob"));
         assert_eq!(keys.tenant("k3"), None);
         std::fs::write(&p, "k1 alice extra\n").unwrap();
-        assert!(matches!(ApiKeys::load(&p), Err(ConfigError::KeyLine { line: 1, .. })));
+        assert!(matches!(
+            ApiKeys::load(&p),
+            Err(ConfigError::KeyLine { line: 1, .. })
+        ));
         std::fs::write(&p, "# none\n").unwrap();
         assert!(matches!(ApiKeys::load(&p), Err(ConfigError::NoKeys { .. })));
     }

@@ -45,11 +45,9 @@ pub async fn follow(
         .or(q.last_event_id);
     let last = match last.as_deref().map(str::trim) {
         None | Some("") => 0,
-        Some(s) => s
-            .parse::<i64>()
-            .ok()
-            .filter(|n| *n >= 0)
-            .ok_or_else(|| ApiError::BadRequest(format!("Last-Event-ID {s:?} is not an event id of this server")))?,
+        Some(s) => s.parse::<i64>().ok().filter(|n| *n >= 0).ok_or_else(|| {
+            ApiError::BadRequest(format!("Last-Event-ID {s:?} is not an event id of this server"))
+        })?,
     };
     if app.store.get_job(&tenant.0, &id).await?.is_none() {
         return Err(ApiError::NotFound(format!("no job {id}")));

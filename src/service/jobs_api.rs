@@ -137,7 +137,10 @@ pub async fn create(
 ) -> ApiResult<Response> {
     let key = idempotency_key(&headers)?;
     let budget = app.thread_budget;
-    let threads = body.threads.map(|t| t as usize).unwrap_or(app.config.job_threads.min(budget));
+    let threads = body
+        .threads
+        .map(|t| t as usize)
+        .unwrap_or(app.config.job_threads.min(budget));
     if threads == 0 || threads > budget {
         return Err(ApiError::Invalid(format!(
             "threads must be between 1 and {budget} (the server's thread budget), not {threads}"
@@ -188,18 +191,16 @@ pub async fn create(
         max_attempts,
         now: now_ms(),
     };
-    let (job, replayed) = match app
-        .store
-        .create_job(new, key.map(|k| (k, fingerprint)))
-        .await?
-    {
+    let (job, replayed) = match app.store.create_job(new, key.map(|k| (k, fingerprint))).await? {
         CreateOutcome::Created(j) => (j, false),
         CreateOutcome::Replayed(j) => (j, true),
         CreateOutcome::KeyReused => return Err(ApiError::IdempotencyKeyReused),
     };
     if !replayed {
         tracing::info!(job = %job.id, capture = %job.capture_id, threads, "job queued");
-        app.jobs.announce(crate::jobs::Notice::Events { job_id: job.id.clone() });
+        app.jobs.announce(crate::jobs::Notice::Events {
+            job_id: job.id.clone(),
+        });
         app.jobs.wake();
     }
     let body = view(&app, &job).await?;
@@ -239,17 +240,17 @@ pub async fn list(
             _ => return Err(ApiError::BadRequest(format!("limit must be 1 to 100, not {s:?}"))),
         },
     };
-    let before = match q.cursor.as_deref() {
-        None => None,
-        Some(c) => Some(
-            c.parse::<i64>()
-                .ok()
-                .filter(|n| *n > 0)
-                .ok_or_else(|| ApiError::BadRequest(format!("cursor {c:?} is not one this server gave out")))?,
-        ),
-    };
+    let before =
+        match q.cursor.as_deref() {
+            None => None,
+            Some(c) => Some(c.parse::<i64>().ok().filter(|n| *n > 0).ok_or_else(|| {
+                ApiError::BadRequest(format!("cursor {c:?} is not one this server gave out"))
+            })?),
+        };
     let jobs = app.store.list_jobs(&tenant.0, status, before, limit).await?;
-    let next = (jobs.len() as i64 == limit).then(|| jobs.last().map(|j| j.seq.to_string())).flatten();
+    let next = (jobs.len() as i64 == limit)
+        .then(|| jobs.last().map(|j| j.seq.to_string()))
+        .flatten();
     let mut items = Vec::with_capacity(jobs.len());
     for j in &jobs {
         items.push(view(&app, j).await?);
@@ -287,7 +288,8 @@ pub async fn cancel(
             )));
         }
         CancelOutcome::Cancelled(j, _) => {
-            app.jobs.announce(crate::jobs::Notice::Events { job_id: id.clone() });
+            app.jobs
+                .announce(crate::jobs::Notice::Events { job_id: id.clone() });
             j
         }
         CancelOutcome::Requested(j) => {

@@ -102,15 +102,45 @@ fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
         (Method::GET, "/metrics", Ops, get(ops::metrics)),
         (Method::GET, "/openapi.yaml", Ops, get(ops::openapi)),
         (Method::POST, "/v1/captures", Upload, post(captures::create)),
-        (Method::GET, "/v1/captures/{capture_id}", Short, get(captures::get_one)),
+        (
+            Method::GET,
+            "/v1/captures/{capture_id}",
+            Short,
+            get(captures::get_one),
+        ),
         (Method::POST, "/v1/jobs", Short, post(jobs_api::create)),
         (Method::GET, "/v1/jobs", Short, get(jobs_api::list)),
         (Method::GET, "/v1/jobs/{job_id}", Short, get(jobs_api::get_one)),
-        (Method::DELETE, "/v1/jobs/{job_id}", Short, delete(jobs_api::remove)),
-        (Method::POST, "/v1/jobs/{job_id}/cancel", Short, post(jobs_api::cancel)),
-        (Method::GET, "/v1/jobs/{job_id}/events", Stream, get(events::follow)),
-        (Method::GET, "/v1/jobs/{job_id}/result.glb", Stream, get(artifacts::result_glb)),
-        (Method::GET, "/v1/jobs/{job_id}/artifacts/{*name}", Stream, get(artifacts::one)),
+        (
+            Method::DELETE,
+            "/v1/jobs/{job_id}",
+            Short,
+            delete(jobs_api::remove),
+        ),
+        (
+            Method::POST,
+            "/v1/jobs/{job_id}/cancel",
+            Short,
+            post(jobs_api::cancel),
+        ),
+        (
+            Method::GET,
+            "/v1/jobs/{job_id}/events",
+            Stream,
+            get(events::follow),
+        ),
+        (
+            Method::GET,
+            "/v1/jobs/{job_id}/result.glb",
+            Stream,
+            get(artifacts::result_glb),
+        ),
+        (
+            Method::GET,
+            "/v1/jobs/{job_id}/artifacts/{*name}",
+            Stream,
+            get(artifacts::one),
+        ),
     ]
 }
 
@@ -151,7 +181,9 @@ pub fn router(state: AppState) -> Router {
                 ServiceBuilder::new()
                     .layer(HandleErrorLayer::new(shed))
                     .layer(tower::load_shed::LoadShedLayer::new())
-                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(c.max_concurrent_requests))
+                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(
+                        c.max_concurrent_requests,
+                    ))
                     .layer(tower::timeout::TimeoutLayer::new(Duration::from_secs(
                         c.request_timeout_secs.max(1),
                     ))),
@@ -160,7 +192,9 @@ pub fn router(state: AppState) -> Router {
                 ServiceBuilder::new()
                     .layer(HandleErrorLayer::new(shed))
                     .layer(tower::load_shed::LoadShedLayer::new())
-                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(c.max_concurrent_uploads)),
+                    .layer(tower::limit::GlobalConcurrencyLimitLayer::new(
+                        c.max_concurrent_uploads,
+                    )),
             ),
             Group::Stream => r.layer(
                 ServiceBuilder::new()

@@ -104,7 +104,10 @@ mod tests {
         store.prune_job("j", 2).unwrap();
         assert!(!store.attempt_dir("j", 1).exists());
         assert!(!store.checkpoint_dir("j").exists());
-        assert_eq!(std::fs::read(store.attempt_dir("j", 2).join("result.glb")).unwrap(), [2]);
+        assert_eq!(
+            std::fs::read(store.attempt_dir("j", 2).join("result.glb")).unwrap(),
+            [2]
+        );
         store.remove_job("j").unwrap();
         assert!(!dir.path().join("jobs/j").exists());
         store.remove_job("j").unwrap();

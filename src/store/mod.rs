@@ -72,7 +72,10 @@ impl JobStatus {
         }
     }
     pub fn is_terminal(self) -> bool {
-        matches!(self, JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled)
+        matches!(
+            self,
+            JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled
+        )
     }
 }
 
@@ -192,14 +195,18 @@ pub enum CancelOutcome {
 /// How an attempt ends. Each is one fenced transition: it applies only while `attempt` holds the lease.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Finish {
-    Succeeded { artifacts: Vec<ArtifactRecord> },
+    Succeeded {
+        artifacts: Vec<ArtifactRecord>,
+    },
     Cancelled,
     /// Back to the queue until `run_after`, or failed for good when attempts are used up.
     Retry {
         error: serde_json::Value,
         run_after: i64,
     },
-    Failed { error: serde_json::Value },
+    Failed {
+        error: serde_json::Value,
+    },
 }
 
 /// A job the reaper took back from a worker whose heartbeat stopped.
@@ -278,12 +285,7 @@ pub trait JobStore: Send + Sync {
     ) -> StoreFuture<'a, Option<Vec<EventRecord>>>;
     /// Re-queues (with `backoff(attempt)` ms of delay) or fails the running jobs whose heartbeat is
     /// older than `stale_before`.
-    fn reap(
-        &self,
-        stale_before: i64,
-        now: i64,
-        backoff: fn(i64) -> i64,
-    ) -> StoreFuture<'_, Vec<Reaped>>;
+    fn reap(&self, stale_before: i64, now: i64, backoff: fn(i64) -> i64) -> StoreFuture<'_, Vec<Reaped>>;
     fn events_after<'a>(
         &'a self,
         job_id: &'a str,

@@ -10,8 +10,8 @@ use sqlx::sqlite::{
 use sqlx::{Row, Sqlite, Transaction};
 
 use super::{
-    ArtifactRecord, CancelOutcome, CaptureRecord, CreateOutcome, EventRecord, Finish, JobRecord,
-    JobStatus, JobStore, NewJob, Reaped, StoreError, StoreFuture, StoreResult,
+    ArtifactRecord, CancelOutcome, CaptureRecord, CreateOutcome, EventRecord, Finish, JobRecord, JobStatus,
+    JobStore, NewJob, Reaped, StoreError, StoreFuture, StoreResult,
 };
 
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
@@ -121,8 +121,7 @@ fn event_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<EventRecord> {
         job_id: row.try_get("job_id")?,
         attempt: row.try_get("attempt")?,
         kind: row.try_get("kind")?,
-        data: serde_json::from_str(&data)
-            .map_err(|e| StoreError::Corrupt(format!("job_event.data: {e}")))?,
+        data: serde_json::from_str(&data).map_err(|e| StoreError::Corrupt(format!("job_event.data: {e}")))?,
         created_at: row.try_get("created_at")?,
     })
 }
@@ -187,13 +186,12 @@ impl SqliteStore {
     ) -> StoreResult<CreateOutcome> {
         let mut tx = self.pool.begin().await?;
         if let Some((key, fingerprint)) = &idempotency {
-            let existing = sqlx::query(
-                "SELECT fingerprint, job_id FROM idempotency_key WHERE tenant = ? AND key = ?",
-            )
-            .bind(&job.tenant)
-            .bind(key)
-            .fetch_optional(&mut *tx)
-            .await?;
+            let existing =
+                sqlx::query("SELECT fingerprint, job_id FROM idempotency_key WHERE tenant = ? AND key = ?")
+                    .bind(&job.tenant)
+                    .bind(key)
+                    .fetch_optional(&mut *tx)
+                    .await?;
             if let Some(row) = existing {
                 let stored: String = row.try_get("fingerprint")?;
                 let job_id: String = row.try_get("job_id")?;
@@ -388,7 +386,9 @@ impl SqliteStore {
                 match row {
                     Some(row) => {
                         let s: String = row.try_get("status")?;
-                        let s = s.parse::<JobStatus>().map_err(|e| StoreError::Corrupt(e.to_string()))?;
+                        let s = s
+                            .parse::<JobStatus>()
+                            .map_err(|e| StoreError::Corrupt(e.to_string()))?;
                         (1, s, Some(error))
                     }
                     None => (0, JobStatus::Failed, None),
@@ -440,7 +440,15 @@ impl SqliteStore {
             });
             insert_event(&mut tx, job_id, attempt, "retry", &data, now).await?
         } else {
-            insert_event(&mut tx, job_id, attempt, "terminal", &terminal_data(status, error), now).await?
+            insert_event(
+                &mut tx,
+                job_id,
+                attempt,
+                "terminal",
+                &terminal_data(status, error),
+                now,
+            )
+            .await?
         };
         events.push(last);
         tx.commit().await?;
@@ -507,7 +515,15 @@ impl SqliteStore {
                 insert_event(&mut tx, &job_id, attempt, "retry", &data, now).await?
             } else {
                 let err = (status == JobStatus::Failed).then_some(&error);
-                insert_event(&mut tx, &job_id, attempt, "terminal", &terminal_data(status, err), now).await?
+                insert_event(
+                    &mut tx,
+                    &job_id,
+                    attempt,
+                    "terminal",
+                    &terminal_data(status, err),
+                    now,
+                )
+                .await?
             };
             tx.commit().await?;
             out.push(Reaped {
@@ -755,12 +771,7 @@ impl JobStore for SqliteStore {
         Box::pin(self.finish_inner(job_id, attempt, finish, now))
     }
 
-    fn reap(
-        &self,
-        stale_before: i64,
-        now: i64,
-        backoff: fn(i64) -> i64,
-    ) -> StoreFuture<'_, Vec<Reaped>> {
+    fn reap(&self, stale_before: i64, now: i64, backoff: fn(i64) -> i64) -> StoreFuture<'_, Vec<Reaped>> {
         Box::pin(self.reap_inner(stale_before, now, backoff))
     }
 

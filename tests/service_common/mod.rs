@@ -205,7 +205,10 @@ pub async fn follow(
     let resp = req.send().await.unwrap();
     assert_eq!(resp.status(), 200);
     assert!(
-        resp.headers()["content-type"].to_str().unwrap().starts_with("text/event-stream"),
+        resp.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/event-stream"),
         "content type"
     );
     let mut stream = resp.bytes_stream();
