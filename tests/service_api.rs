@@ -673,6 +673,19 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
         .await
         .unwrap();
     assert_eq!(r.status(), 415);
+    let huge = format!("{{\"capture_id\": \"{}\"}}", "x".repeat(100_000));
+    let r = c
+        .post(s.url("/v1/jobs"))
+        .header("content-type", "application/json")
+        .body(huge)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 413);
+    assert_eq!(
+        r.json::<serde_json::Value>().await.unwrap()["type"],
+        "/problems/payload-too-large"
+    );
     assert_eq!(count_rows(&s.data, "job").await, 0);
 
     let r = c.get(s.url("/v1/jobs/nope")).send().await.unwrap();

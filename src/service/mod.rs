@@ -177,7 +177,7 @@ pub fn router(state: AppState) -> Router {
     let mut app = Router::new();
     for (group, r) in groups {
         let r = match group {
-            Group::Short => r.layer(
+            Group::Short => r.layer(axum::extract::DefaultBodyLimit::max(JSON_LIMIT)).layer(
                 ServiceBuilder::new()
                     .layer(HandleErrorLayer::new(shed))
                     .layer(tower::load_shed::LoadShedLayer::new())
