@@ -478,6 +478,7 @@ impl Jobs {
             ProgressEvent::StageFinished { stage, seconds } => {
                 tracker.finished += 1;
                 tracker.fraction = 0.0;
+                tracker.current = None;
                 self.stage_seconds
                     .observe(&format!("stage=\"{}\"", label_value(stage)), *seconds);
                 let p = tracker.overall();
@@ -729,7 +730,12 @@ mod tests {
         t.current = Some("pose".into());
         assert!((t.overall() - 1.0 / 3.0).abs() < 1e-12);
         t.finished = 3;
+        t.current = None;
         assert_eq!(t.overall(), 0.99);
+        // A stage past the known ones still counts: never over 1, never backwards.
+        t.current = Some("extra".into());
+        t.fraction = 0.5;
+        assert!((t.overall() - 3.5 / 4.0).abs() < 1e-12);
     }
 
     #[test]
