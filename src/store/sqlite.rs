@@ -852,3 +852,134 @@ impl JobStore for SqliteStore {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn store_with_job(dir: &std::path::Path, max_attempts: i64) -> (SqliteStore, String) {
+        let url = format!("sqlite://{}", dir.join("t.db").display());
+        let store = SqliteStore::open(&url).await.unwrap();
+        let cap = CaptureRecord {
+            id: "cap_1".into(),
+            tenant: "t".into(),
+            sha256: "00".into(),
+            format: "zip".into(),
+            bytes: 1,
+            summary: serde_json::json!({}),
+            created_at: 0,
+        };
+        store.put_capture(cap).await.unwrap();
+        let job = NewJob {
+            id: "job_1".into(),
+            tenant: "t".into(),
+            capture_id: "cap_1".into(),
+            request: serde_json::json!({}),
+            threads: 1,
+            max_attempts,
+            now: 0,
+        };
+        let created = store
+            .create_job(job, Some(("k".into(), "f1".into())))
+            .await
+            .unwrap();
+        assert!(matches!(created, CreateOutcome::Created(_)));
+        (store, "job_1".into())
+    }
+
+    #[tokio::test]
+    async fn fencing_keeps_a_stale_attempt_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, id) = store_with_job(dir.path(), 3).await;
+        // Too many threads for the free budget: not claimed.
+        assert!(store.claim("w", 0, 10).await.unwrap().is_none());
+        let a1 = store.claim("w1", 1, 10).await.unwrap().unwrap();
+        assert_eq!((a1.attempt, a1.status), (1, JobStatus::Running));
+        assert!(store.claim("w2", 1, 10).await.unwrap().is_none(), "claimed twice");
+        assert_eq!(store.heartbeat(&id, 1, 20).await.unwrap(), Some(false));
+        // A heartbeat that is not stale keeps the job.
+        assert!(store.reap(15, 30, |_| 0).await.unwrap().is_empty());
+        let reaped = store.reap(25, 30, |_| 5).await.unwrap();
+        assert_eq!(reaped.len(), 1);
+        assert_eq!(
+            (reaped[0].status, reaped[0].event.kind.as_str()),
+            (JobStatus::Queued, "retry")
+        );
+        // Backoff: not due before 35.
+        assert!(store.claim("w2", 1, 34).await.unwrap().is_none());
+        let a2 = store.claim("w2", 1, 35).await.unwrap().unwrap();
+        assert_eq!(a2.attempt, 2);
+        // The first worker comes back: its heartbeat and its results are refused.
+        assert_eq!(store.heartbeat(&id, 1, 40).await.unwrap(), None);
+        let stale = Finish::Succeeded { artifacts: vec![] };
+        assert_eq!(store.finish(&id, 1, stale, 41).await.unwrap(), None);
+        let art = ArtifactRecord {
+            name: "result.glb".into(),
+            attempt: 2,
+            bytes: 3,
+            sha256: "ab".into(),
+            content_type: "model/gltf-binary".into(),
+        };
+        let events = store
+            .finish(&id, 2, Finish::Succeeded { artifacts: vec![art] }, 42)
+            .await
+            .unwrap()
+            .unwrap();
+        let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
+        assert_eq!(kinds, ["artifact", "terminal"]);
+        let job = store.get_job("t", &id).await.unwrap().unwrap();
+        assert_eq!(
+            (job.status, job.published_attempt),
+            (JobStatus::Succeeded, Some(2))
+        );
+        // Finishing again, even with the right attempt, changes nothing: the job ended once.
+        assert_eq!(store.finish(&id, 2, Finish::Cancelled, 43).await.unwrap(), None);
+        assert_eq!(store.get_job("other", &id).await.unwrap(), None);
+    }
+
+    #[tokio::test]
+    async fn retries_end_in_failed_and_keys_are_checked() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, id) = store_with_job(dir.path(), 2).await;
+        let err = serde_json::json!({ "type": "/problems/job-internal" });
+        for attempt in 1..=2 {
+            let a = store.claim("w", 1, 100 * attempt).await.unwrap().unwrap();
+            assert_eq!(a.attempt, attempt);
+            let retry = Finish::Retry {
+                error: err.clone(),
+                run_after: 0,
+            };
+            let events = store
+                .finish(&id, attempt, retry, 100 * attempt + 1)
+                .await
+                .unwrap()
+                .unwrap();
+            let expected = if attempt == 1 { "retry" } else { "terminal" };
+            assert_eq!(events.last().unwrap().kind, expected);
+        }
+        let job = store.get_job("t", &id).await.unwrap().unwrap();
+        assert_eq!(job.status, JobStatus::Failed);
+        assert_eq!(job.error, Some(err));
+        assert!(store.claim("w", 1, 1000).await.unwrap().is_none());
+
+        let again = NewJob {
+            id: "job_2".into(),
+            tenant: "t".into(),
+            capture_id: "cap_1".into(),
+            request: serde_json::json!({}),
+            threads: 1,
+            max_attempts: 1,
+            now: 5,
+        };
+        let same = store
+            .create_job(again.clone(), Some(("k".into(), "f1".into())))
+            .await
+            .unwrap();
+        assert!(matches!(same, CreateOutcome::Replayed(j) if j.id == "job_1"));
+        let other = store
+            .create_job(again, Some(("k".into(), "f2".into())))
+            .await
+            .unwrap();
+        assert_eq!(other, CreateOutcome::KeyReused);
+    }
+}
