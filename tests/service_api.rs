@@ -815,3 +815,74 @@ async fn api_keys_and_tenants() {
         String::from_utf8_lossy(&out.stderr).contains("refusing to listen on 0.0.0.0:0 without API keys")
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn thread_budget_holds_a_job_back_until_threads_free_up() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two workers but a budget of two threads: a 2-thread job leaves no room for a 1-thread one.
+    let s = Server::start(dir.path(), &["--workers", "2", "--stage-delay-ms", "1500"]);
+    let c = client();
+    let cap = upload(&c, &s, zip_of(&bundle_files(&capture(3)))).await;
+    let big = create_job(
+        &c,
+        &s,
+        json!({ "capture_id": cap, "preset": "preview", "threads": 2 }),
+    )
+    .await;
+    let big_url = format!("/v1/jobs/{}", big["id"].as_str().unwrap());
+    follow(
+        &c,
+        &s.url(&format!("{big_url}/events")),
+        None,
+        Duration::from_secs(60),
+        |e| e.kind == "started",
+    )
+    .await;
+    let small = create_job(
+        &c,
+        &s,
+        json!({ "capture_id": cap, "preset": "preview", "threads": 1 }),
+    )
+    .await;
+    let small_url = format!("/v1/jobs/{}", small["id"].as_str().unwrap());
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let get = |url: String| {
+        let c = c.clone();
+        let u = s.url(&url);
+        async move {
+            c.get(u)
+                .send()
+                .await
+                .unwrap()
+                .json::<serde_json::Value>()
+                .await
+                .unwrap()
+        }
+    };
+    let (b, sm) = (get(big_url.clone()).await, get(small_url.clone()).await);
+    assert_eq!(b["status"], "running");
+    assert_eq!(sm["status"], "queued", "{sm}");
+    assert_eq!(sm["queue_position"], 1);
+    let metrics = c
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metrics.contains("recmv_free_threads 0"), "{metrics}");
+    let events = follow(
+        &c,
+        &s.url(&format!("{small_url}/events")),
+        None,
+        Duration::from_secs(120),
+        |_| false,
+    )
+    .await;
+    assert_eq!(events.last().unwrap().data["data"]["status"], "succeeded");
+    // The small job started only after the big one had finished.
+    let big_done = get(big_url).await;
+    let small_done = get(small_url).await;
+    assert!(big_done["finished_at"].as_str().unwrap() <= small_done["started_at"].as_str().unwrap());
+}
