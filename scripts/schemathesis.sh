@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-BIN=${1:-target/debug/recmv}
+BIN=$(realpath "${1:-target/debug/recmv}")
 VENV=target/schemathesis-venv
 if [ ! -x "$VENV/bin/st" ]; then
     python3 -m venv "$VENV"
@@ -33,7 +33,10 @@ for _ in $(seq 1 100); do
 done
 if [ -z "$BASE" ]; then echo "server did not start:"; cat "$WORK/stderr"; exit 1; fi
 
-"$VENV/bin/st" --config-file scripts/schemathesis.toml run openapi/openapi.yaml --url "$BASE" \
+# Run from the temp folder: schemathesis keeps a cache in its working directory, which stays out of the repo.
+ROOT=$(pwd)
+cd "$WORK"
+"$ROOT/$VENV/bin/st" --config-file "$ROOT/scripts/schemathesis.toml" run "$ROOT/openapi/openapi.yaml" --url "$BASE" \
     --header "Authorization: Bearer st-key" \
     --checks all \
     --max-examples "${ST_MAX_EXAMPLES:-40}" \
