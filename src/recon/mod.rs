@@ -3,6 +3,7 @@
 
 pub mod artifacts;
 pub mod curves;
+pub mod curves2d;
 pub mod pipeline;
 pub mod progress;
 pub mod report;

@@ -1,0 +1,315 @@
+//! Which label boundaries are which feature curve: every crack between two differing pixels of the
+//! cleaned parsing map, where one side is a garment of the outfit, is named by the garment, the label
+//! on the other side, the nearest limb of the projected skeleton, and the boundary's outward normal.
+
+// The rules, per garment (U: an upper garment or dress, B: pants or skirt):
+// - U against face, hair or skin (any arm or head label) near the trunk: the neckline, unless the
+//   boundary faces down the body, which is a bare midriff under a short top (the hem). Near an arm:
+//   that side's cuff or armhole; a sleeve's cuff must face along the arm towards the hand, so an arm
+//   lying across the garment (its outline faces sideways) is not a cuff. A tube has only a neckline.
+// - U against B, legs or shoes: the hem, facing down the body. A coat's neck, front and hem are one
+//   `opening`, so all of these, and the coat against another upper garment, name it.
+// - B against legs or shoes: the pant hems (left or right by the nearest leg, facing along it) or a
+//   skirt's hem (facing down). B against skin or an upper-clothes label it does not own: the waist,
+//   only when the outfit has no upper garment (otherwise that boundary is the upper garment's hem).
+// - Against the background, only where a hem or cuff ends a tube: facing down the body (hems) or
+//   along the limb (cuffs, pant hems), within the stricter angle. Such pieces count only when they
+//   continue a piece against another label, except a skirt's or dress's hem, which may hang free of
+//   the legs; this is what keeps a crotch or a sleeve's underside from reading as a hem.
+// Boundaries against a bag, scarf or belt, and a bottom against arms (hands in front), are occlusions.
+
+use super::ExtractOptions;
+use super::skeleton::{Limb, Skeleton, dot};
+use crate::capture::{BodyPart, LabelScheme};
+use crate::garment::{CurveName, GarmentType};
+
+/// One boundary crack of a curve: the corners it joins (index y * (w + 1) + x of the corner at
+/// pixel coordinates (x - 0.5, y - 0.5)), its midpoint, and whether the far side is background.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Edge {
+    pub curve: CurveName,
+    pub background: bool,
+    /// Background pieces of this curve may stand alone (a hanging hem).
+    pub free: bool,
+    pub corners: [u32; 2],
+    pub mid: [f32; 2],
+}
+
+/// What a label is to the garment beside it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Background,
+    /// Face, hair, hat, sunglasses: head and, in ATR and LIP, any bare torso skin.
+    Head,
+    Arm,
+    Leg,
+    Shoe,
+    UpperCloth,
+    LowerCloth,
+    Ignore,
+}
+
+fn kind_of(part: Option<BodyPart>) -> Kind {
+    use BodyPart as P;
+    match part {
+        Some(P::Background) => Kind::Background,
+        Some(P::Face | P::Hair | P::Hat | P::Sunglasses) => Kind::Head,
+        Some(P::LeftArm | P::RightArm | P::Glove) => Kind::Arm,
+        Some(P::LeftLeg | P::RightLeg | P::Socks) => Kind::Leg,
+        Some(P::LeftShoe | P::RightShoe) => Kind::Shoe,
+        Some(P::UpperClothes | P::Coat | P::Dress | P::Jumpsuit) => Kind::UpperCloth,
+        Some(P::Skirt | P::Pants) => Kind::LowerCloth,
+        Some(P::Belt | P::Bag | P::Scarf) | None => Kind::Ignore,
+    }
+}
+
+/// The curve a garment's upper rim and lower rim make, by type.
+fn hem_of(g: GarmentType) -> CurveName {
+    match g {
+        GarmentType::ShortSleeveUpper | GarmentType::LongSleeveUpper => CurveName::UpperBottom,
+        GarmentType::Coat => CurveName::Opening,
+        _ => CurveName::BottomCurve,
+    }
+}
+
+fn has_cuffs(g: GarmentType) -> bool {
+    g.curves().contains(&CurveName::LeftCuff)
+}
+
+fn sleeved(g: GarmentType) -> bool {
+    matches!(
+        g,
+        GarmentType::ShortSleeveUpper | GarmentType::LongSleeveUpper | GarmentType::Coat
+    )
+}
+
+struct Context<'a> {
+    labels: &'a [u8],
+    w: usize,
+    h: usize,
+    skeleton: &'a Skeleton,
+    options: &'a ExtractOptions,
+    cos_other: f32,
+    cos_background: f32,
+    has_upper: bool,
+}
+
+impl Context<'_> {
+    /// Outward unit normal of the region of pixels labelled like `inside` (a set), at pixel (x, y):
+    /// minus the first moment of the region over a square window.
+    fn normal(&self, x: usize, y: usize, inside: &[bool; 256]) -> [f32; 2] {
+        let r = self.options.normal_radius.max(1) as i64;
+        let (mut gx, mut gy) = (0.0f32, 0.0f32);
+        for dy in -r..=r {
+            let yy = y as i64 + dy;
+            if yy < 0 || yy >= self.h as i64 {
+                continue;
+            }
+            let row = yy as usize * self.w;
+            for dx in -r..=r {
+                let xx = x as i64 + dx;
+                if xx < 0 || xx >= self.w as i64 {
+                    continue;
+                }
+                if inside[self.labels[row + xx as usize] as usize] {
+                    gx += dx as f32;
+                    gy += dy as f32;
+                }
+            }
+        }
+        let n = (gx * gx + gy * gy).sqrt();
+        if n > 1e-6 { [-gx / n, -gy / n] } else { [0.0, 0.0] }
+    }
+}
+
+/// The curve a crack names, if any: garment `g` on the pixel at `p` side, label kind `other` beyond.
+/// `normal` is evaluated lazily since most cracks are rejected by labels alone.
+fn classify(
+    ctx: &Context<'_>,
+    g: GarmentType,
+    other: Kind,
+    mid: [f32; 2],
+    normal: &dyn Fn() -> [f32; 2],
+) -> Option<(CurveName, bool)> {
+    let sk = ctx.skeleton;
+    let tie = ctx.options.side_tie_ratio;
+    let faces_down = |cos: f32| dot(normal(), sk.down) >= cos;
+    let faces_along = |cos: f32, limb: Limb| dot(normal(), sk.nearest(limb, mid).direction) >= cos;
+    let upper = !g.is_bottom();
+    match (upper, other) {
+        (_, Kind::Ignore) => None,
+        (true, Kind::Head | Kind::Arm) => {
+            if g == GarmentType::Tube {
+                return Some((CurveName::Neck, false));
+            }
+            let limbs: &[Limb] = if has_cuffs(g) {
+                &[Limb::Trunk, Limb::LeftArm, Limb::RightArm]
+            } else {
+                &[Limb::Trunk]
+            };
+            let (limb, near) = sk.nearest_of(limbs, mid, tie)?;
+            match limb {
+                Limb::Trunk if faces_down(ctx.cos_other) => Some((hem_of(g), false)),
+                Limb::Trunk if g == GarmentType::Coat => Some((CurveName::Opening, false)),
+                Limb::Trunk => Some((CurveName::Neck, false)),
+                Limb::LeftArm | Limb::RightArm => {
+                    if sleeved(g) && dot(normal(), near.direction) < ctx.cos_other {
+                        return None;
+                    }
+                    let cuff = if limb == Limb::LeftArm {
+                        CurveName::LeftCuff
+                    } else {
+                        CurveName::RightCuff
+                    };
+                    Some((cuff, false))
+                }
+                Limb::LeftLeg | Limb::RightLeg => None,
+            }
+        }
+        (true, Kind::LowerCloth | Kind::Leg | Kind::Shoe) => {
+            faces_down(ctx.cos_other).then_some((hem_of(g), false))
+        }
+        (true, Kind::UpperCloth) => (g == GarmentType::Coat).then_some((CurveName::Opening, false)),
+        (true, Kind::Background) => {
+            let limbs: &[Limb] = if sleeved(g) {
+                &[Limb::Trunk, Limb::LeftArm, Limb::RightArm, Limb::LeftLeg, Limb::RightLeg]
+            } else {
+                &[Limb::Trunk, Limb::LeftLeg, Limb::RightLeg]
+            };
+            let (limb, near) = sk.nearest_of(limbs, mid, tie)?;
+            match limb {
+                Limb::LeftArm | Limb::RightArm => {
+                    let cuff = if limb == Limb::LeftArm {
+                        CurveName::LeftCuff
+                    } else {
+                        CurveName::RightCuff
+                    };
+                    (dot(normal(), near.direction) >= ctx.cos_background).then_some((cuff, true))
+                }
+                _ => faces_down(ctx.cos_background).then_some((hem_of(g), true)),
+            }
+        }
+        (false, Kind::Leg | Kind::Shoe) => {
+            if g == GarmentType::Skirt {
+                return faces_down(ctx.cos_other).then_some((CurveName::BottomCurve, false));
+            }
+            let (limb, _) = sk.nearest_of(&[Limb::LeftLeg, Limb::RightLeg], mid, tie)?;
+            let name = if limb == Limb::LeftLeg {
+                CurveName::LeftPant
+            } else {
+                CurveName::RightPant
+            };
+            faces_along(ctx.cos_other, limb).then_some((name, false))
+        }
+        (false, Kind::Background) => {
+            if g == GarmentType::Skirt {
+                return faces_down(ctx.cos_background).then_some((CurveName::BottomCurve, true));
+            }
+            let (limb, _) = sk.nearest_of(&[Limb::LeftLeg, Limb::RightLeg], mid, tie)?;
+            let name = if limb == Limb::LeftLeg {
+                CurveName::LeftPant
+            } else {
+                CurveName::RightPant
+            };
+            faces_along(ctx.cos_background, limb).then_some((name, true))
+        }
+        (false, Kind::Head | Kind::UpperCloth) => {
+            (!ctx.has_upper && dot(normal(), sk.down) <= -ctx.cos_other).then_some((CurveName::UpperBottom, false))
+        }
+        (false, Kind::Arm | Kind::LowerCloth) => None,
+    }
+}
+
+/// Every named boundary crack of the outfit's garments in a cleaned label map.
+pub(crate) fn boundary_edges(
+    labels: &[u8],
+    w: usize,
+    h: usize,
+    scheme: LabelScheme,
+    outfit: &[GarmentType],
+    skeleton: &Skeleton,
+    options: &ExtractOptions,
+) -> Vec<Edge> {
+    // Per label: the outfit garment that owns it (the first listed), and its kind to the others.
+    let mut owner: [Option<GarmentType>; 256] = [None; 256];
+    let mut kind = [Kind::Ignore; 256];
+    for l in 0..=255u8 {
+        kind[l as usize] = kind_of(scheme.part(l));
+    }
+    let mut inside: Vec<[bool; 256]> = Vec::new();
+    for &g in outfit {
+        let mut set = [false; 256];
+        for l in scheme.garment_labels(g) {
+            set[l as usize] = true;
+            if owner[l as usize].is_none() {
+                owner[l as usize] = Some(g);
+            }
+        }
+        inside.push(set);
+    }
+    let garment_index = |g: GarmentType| outfit.iter().position(|&o| o == g).unwrap_or(0);
+    let ctx = Context {
+        labels,
+        w,
+        h,
+        skeleton,
+        options,
+        cos_other: options.max_angle_deg.to_radians().cos(),
+        cos_background: options.max_background_angle_deg.to_radians().cos(),
+        has_upper: outfit.iter().any(|g| !g.is_bottom()),
+    };
+    let corner = |x: usize, y: usize| (y * (w + 1) + x) as u32;
+    let mut edges = Vec::new();
+    let mut consider = |a: (usize, usize), b: (usize, usize), corners: [u32; 2], mid: [f32; 2]| {
+        let (la, lb) = (labels[a.1 * w + a.0], labels[b.1 * w + b.0]);
+        for (own, here, there) in [(la, a, lb), (lb, b, la)] {
+            let Some(g) = owner[own as usize] else {
+                continue;
+            };
+            if owner[there as usize] == Some(g) {
+                continue;
+            }
+            let set = &inside[garment_index(g)];
+            let normal = || ctx.normal(here.0, here.1, set);
+            let other = match owner[there as usize] {
+                Some(o) if o.is_bottom() => Kind::LowerCloth,
+                Some(_) => Kind::UpperCloth,
+                None => kind[there as usize],
+            };
+            if let Some((curve, background)) = classify(&ctx, g, other, mid, &normal) {
+                let free = background && curve == CurveName::BottomCurve && matches!(g, GarmentType::Skirt | GarmentType::Dress);
+                edges.push(Edge {
+                    curve,
+                    background,
+                    free,
+                    corners,
+                    mid,
+                });
+            }
+        }
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let l = labels[y * w + x];
+            // Right neighbour: a vertical crack at x + 0.5 between corners (x+1, y) and (x+1, y+1).
+            if x + 1 < w && labels[y * w + x + 1] != l {
+                consider(
+                    (x, y),
+                    (x + 1, y),
+                    [corner(x + 1, y), corner(x + 1, y + 1)],
+                    [x as f32 + 0.5, y as f32],
+                );
+            }
+            // Lower neighbour: a horizontal crack at y + 0.5 between corners (x, y+1) and (x+1, y+1).
+            if y + 1 < h && labels[(y + 1) * w + x] != l {
+                consider(
+                    (x, y),
+                    (x, y + 1),
+                    [corner(x, y + 1), corner(x + 1, y + 1)],
+                    [x as f32, y as f32 + 0.5],
+                );
+            }
+        }
+    }
+    edges
+}
