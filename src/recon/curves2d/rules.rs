@@ -19,7 +19,7 @@
 // Boundaries against a bag, scarf or belt, and a bottom against arms (hands in front), are occlusions.
 
 use super::ExtractOptions;
-use super::skeleton::{Limb, Skeleton, dot};
+use super::skeleton::{Limb, Nearest, Skeleton, dot};
 use crate::capture::{BodyPart, LabelScheme};
 use crate::garment::{CurveName, GarmentType};
 
@@ -76,6 +76,21 @@ fn has_cuffs(g: GarmentType) -> bool {
     g.curves().contains(&CurveName::LeftCuff)
 }
 
+/// Where along an arm a garment's cuff can be: armholes at the root of the upper arm, short sleeves
+/// on the upper arm, long sleeves (and a coat's) on the forearm or at the wrist. A boundary against an
+/// arm anywhere else is the arm lying in front of or behind the garment.
+fn cuff_place(g: GarmentType, near: &Nearest) -> bool {
+    match g {
+        GarmentType::NoSleeveUpper | GarmentType::Dress => near.bone == 0 && near.along <= ARMHOLE_REACH,
+        GarmentType::ShortSleeveUpper => near.bone == 0,
+        GarmentType::LongSleeveUpper | GarmentType::Coat => near.bone >= 1,
+        _ => false,
+    }
+}
+
+/// Share of the upper arm an armhole reaches from the shoulder joint (the armpit's side included).
+const ARMHOLE_REACH: f32 = 0.45;
+
 fn sleeved(g: GarmentType) -> bool {
     matches!(
         g,
@@ -122,12 +137,14 @@ impl Context<'_> {
     }
 }
 
-/// The curve a crack names, if any: garment `g` on the pixel at `p` side, label kind `other` beyond.
-/// `normal` is evaluated lazily since most cracks are rejected by labels alone.
+/// The curve a crack names, if any: garment `g` on one side, label kind `other` beyond, `on_head` when
+/// that is skin connected to the head. `normal` (outward, of the garment) is evaluated lazily since
+/// most cracks are settled by labels alone.
 fn classify(
     ctx: &Context<'_>,
     g: GarmentType,
     other: Kind,
+    on_head: bool,
     mid: [f32; 2],
     normal: &dyn Fn() -> [f32; 2],
 ) -> Option<(CurveName, bool)> {
@@ -139,31 +156,32 @@ fn classify(
     match (upper, other) {
         (_, Kind::Ignore) => None,
         (true, Kind::Head | Kind::Arm) => {
-            if g == GarmentType::Tube {
-                return Some((CurveName::Neck, false));
-            }
-            let limbs: &[Limb] = if has_cuffs(g) {
-                &[Limb::Trunk, Limb::LeftArm, Limb::RightArm]
+            let neck = if g == GarmentType::Coat {
+                CurveName::Opening
             } else {
-                &[Limb::Trunk]
+                CurveName::Neck
+            };
+            if g == GarmentType::Tube {
+                return Some((neck, false));
+            }
+            // Skin joined to the head is the neck's unless it is nearer an arm and at a cuff's place;
+            // other skin can only be a cuff's.
+            let limbs: &[Limb] = match (on_head, has_cuffs(g)) {
+                (true, true) => &[Limb::Trunk, Limb::LeftArm, Limb::RightArm],
+                (true, false) => return Some((neck, false)),
+                (false, true) => &[Limb::LeftArm, Limb::RightArm],
+                (false, false) => return None,
             };
             let (limb, near) = sk.nearest_of(limbs, mid, tie)?;
-            match limb {
-                Limb::Trunk if faces_down(ctx.cos_other) => Some((hem_of(g), false)),
-                Limb::Trunk if g == GarmentType::Coat => Some((CurveName::Opening, false)),
-                Limb::Trunk => Some((CurveName::Neck, false)),
-                Limb::LeftArm | Limb::RightArm => {
-                    if sleeved(g) && dot(normal(), near.direction) < ctx.cos_other {
-                        return None;
-                    }
-                    let cuff = if limb == Limb::LeftArm {
-                        CurveName::LeftCuff
-                    } else {
-                        CurveName::RightCuff
-                    };
-                    Some((cuff, false))
-                }
-                Limb::LeftLeg | Limb::RightLeg => None,
+            let cuff = match limb {
+                Limb::LeftArm => CurveName::LeftCuff,
+                Limb::RightArm => CurveName::RightCuff,
+                _ => return Some((neck, false)),
+            };
+            let at_cuff = cuff_place(g, &near) && (!sleeved(g) || dot(normal(), near.direction) >= ctx.cos_other);
+            match (at_cuff, on_head) {
+                (true, _) => Some((cuff, false)),
+                (false, _) => None,
             }
         }
         (true, Kind::LowerCloth | Kind::Leg | Kind::Shoe) => {
@@ -184,7 +202,8 @@ fn classify(
                     } else {
                         CurveName::RightCuff
                     };
-                    (dot(normal(), near.direction) >= ctx.cos_background).then_some((cuff, true))
+                    (cuff_place(g, &near) && dot(normal(), near.direction) >= ctx.cos_background)
+                        .then_some((cuff, true))
                 }
                 _ => faces_down(ctx.cos_background).then_some((hem_of(g), true)),
             }
@@ -218,6 +237,76 @@ fn classify(
         }
         (false, Kind::Arm | Kind::LowerCloth) => None,
     }
+}
+
+/// Skin (head and arm labels) 4-connected to the head: where the neckline is. The armhole's skin and a
+/// sleeve's arm are cut off from it by the garment, which is how a neckline is told from an armhole
+/// where the two overlap in the image (a side view) and the joints cannot. The head is the skin around
+/// the projected head and neck joints, else the largest region holding face labels.
+fn head_skin(labels: &[u8], w: usize, h: usize, kind: &[Kind; 256], skeleton: &Skeleton) -> Vec<bool> {
+    let skin = |l: u8| matches!(kind[l as usize], Kind::Head | Kind::Arm);
+    let mut head = vec![false; w * h];
+    let mut seeds: Vec<usize> = Vec::new();
+    for j in skeleton.head_points() {
+        if !(j[0].is_finite() && j[1].is_finite()) {
+            continue;
+        }
+        let (cx, cy) = (j[0].round() as i64, j[1].round() as i64);
+        for dy in -2..=2 {
+            for dx in -2..=2 {
+                let (x, y) = (cx + dx, cy + dy);
+                if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                    let i = y as usize * w + x as usize;
+                    if skin(labels[i]) {
+                        seeds.push(i);
+                    }
+                }
+            }
+        }
+    }
+    let flood = |seeds: &[usize], out: &mut Vec<bool>| -> usize {
+        let mut stack: Vec<usize> = seeds.iter().copied().filter(|&i| !out[i]).collect();
+        for &i in &stack {
+            out[i] = true;
+        }
+        let mut n = 0;
+        while let Some(i) = stack.pop() {
+            n += 1;
+            let (x, y) = (i % w, i / w);
+            let around = [
+                (x > 0).then(|| i - 1),
+                (x + 1 < w).then(|| i + 1),
+                (y > 0).then(|| i - w),
+                (y + 1 < h).then(|| i + w),
+            ];
+            for j in around.into_iter().flatten() {
+                if !out[j] && skin(labels[j]) {
+                    out[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        n
+    };
+    if !seeds.is_empty() {
+        flood(&seeds, &mut head);
+        return head;
+    }
+    // No joint lands on skin: the largest skin region with a face pixel.
+    let mut seen = vec![false; w * h];
+    let mut best: Option<(usize, usize)> = None;
+    for i in 0..w * h {
+        if !seen[i] && kind[labels[i] as usize] == Kind::Head {
+            let n = flood(&[i], &mut seen);
+            if best.is_none_or(|(_, m)| n > m) {
+                best = Some((i, n));
+            }
+        }
+    }
+    if let Some((i, _)) = best {
+        flood(&[i], &mut head);
+    }
+    head
 }
 
 /// Every named boundary crack of the outfit's garments in a cleaned label map.
@@ -259,10 +348,11 @@ pub(crate) fn boundary_edges(
         has_upper: outfit.iter().any(|g| !g.is_bottom()),
     };
     let corner = |x: usize, y: usize| (y * (w + 1) + x) as u32;
+    let head = head_skin(labels, w, h, &kind, skeleton);
     let mut edges = Vec::new();
     let mut consider = |a: (usize, usize), b: (usize, usize), corners: [u32; 2], mid: [f32; 2]| {
         let (la, lb) = (labels[a.1 * w + a.0], labels[b.1 * w + b.0]);
-        for (own, here, there) in [(la, a, lb), (lb, b, la)] {
+        for (own, here, there, far) in [(la, a, lb, b), (lb, b, la, a)] {
             let Some(g) = owner[own as usize] else {
                 continue;
             };
@@ -276,7 +366,8 @@ pub(crate) fn boundary_edges(
                 Some(_) => Kind::UpperCloth,
                 None => kind[there as usize],
             };
-            if let Some((curve, background)) = classify(&ctx, g, other, mid, &normal) {
+            let on_head = head[far.1 * w + far.0];
+            if let Some((curve, background)) = classify(&ctx, g, other, on_head, mid, &normal) {
                 let free = background && curve == CurveName::BottomCurve && matches!(g, GarmentType::Skirt | GarmentType::Dress);
                 edges.push(Edge {
                     curve,

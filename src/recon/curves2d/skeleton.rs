@@ -59,6 +59,10 @@ pub(crate) struct Skeleton {
 pub(crate) struct Nearest {
     pub distance: f32,
     pub direction: [f32; 2],
+    /// Which directional bone of the limb, counted from the body (arm: upper arm, forearm, hand),
+    /// and where along it (0 proximal, 1 distal) the point projects.
+    pub bone: usize,
+    pub along: f32,
 }
 
 fn sub(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
@@ -113,13 +117,21 @@ impl Skeleton {
         }
     }
 
+    /// The head and neck joints, which lie on the head's skin when it is seen.
+    pub fn head_points(&self) -> [[f32; 2]; 2] {
+        [self.joints[15], self.joints[NECK]]
+    }
+
     /// The nearest bone of `limb` to p.
     pub fn nearest(&self, limb: Limb, p: [f32; 2]) -> Nearest {
         let mut best = Nearest {
             distance: f32::INFINITY,
             direction: self.down,
+            bone: 0,
+            along: 0.0,
         };
         let mut best_dir = f32::INFINITY;
+        let mut bone = 0;
         for &(l, a, b, directional) in &BONES {
             if l != limb {
                 continue;
@@ -129,12 +141,17 @@ impl Skeleton {
             if d < best.distance {
                 best.distance = d;
             }
-            if directional
-                && d < best_dir
-                && let Some(u) = unit(sub(jb, ja))
-            {
-                best_dir = d;
-                best.direction = u;
+            if directional {
+                if d < best_dir
+                    && let Some(u) = unit(sub(jb, ja))
+                {
+                    best_dir = d;
+                    best.direction = u;
+                    best.bone = bone;
+                    let len = dot(sub(jb, ja), sub(jb, ja)).sqrt();
+                    best.along = (dot(sub(p, ja), u) / len).clamp(0.0, 1.0);
+                }
+                bone += 1;
             }
         }
         for &(l, a, b) in &FEET {
