@@ -88,6 +88,10 @@ fn cuff_place(g: GarmentType, near: &Nearest) -> bool {
     }
 }
 
+/// How far a neckline reaches from the neck joint, as a share of the torso (pelvis to neck): its
+/// half-width and front drop are well under a third of it.
+const NECK_REACH: f32 = 0.4;
+
 /// Share of the upper arm an armhole reaches from the shoulder joint (the armpit's side included).
 const ARMHOLE_REACH: f32 = 0.45;
 
@@ -176,13 +180,11 @@ fn classify(
             let cuff = match limb {
                 Limb::LeftArm => CurveName::LeftCuff,
                 Limb::RightArm => CurveName::RightCuff,
-                _ => return Some((neck, false)),
+                // An arm held against the side joins the head's skin too; the neckline stays near the neck.
+                _ => return (sk.neck_distance(mid) <= NECK_REACH * sk.torso_px).then_some((neck, false)),
             };
             let at_cuff = cuff_place(g, &near) && (!sleeved(g) || dot(normal(), near.direction) >= ctx.cos_other);
-            match (at_cuff, on_head) {
-                (true, _) => Some((cuff, false)),
-                (false, _) => None,
-            }
+            at_cuff.then_some((cuff, false))
         }
         (true, Kind::LowerCloth | Kind::Leg | Kind::Shoe) => {
             faces_down(ctx.cos_other).then_some((hem_of(g), false))

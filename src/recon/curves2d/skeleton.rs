@@ -122,6 +122,11 @@ impl Skeleton {
         [self.joints[15], self.joints[NECK]]
     }
 
+    /// Distance from p to the neck joint (infinite when unknown).
+    pub fn neck_distance(&self, p: [f32; 2]) -> f32 {
+        segment_distance(p, self.joints[NECK], self.joints[NECK])
+    }
+
     /// The nearest bone of `limb` to p.
     pub fn nearest(&self, limb: Limb, p: [f32; 2]) -> Nearest {
         let mut best = Nearest {

@@ -1,0 +1,130 @@
+//! 2D curve extraction against the true visible curves of small synthetic captures: every visible
+//! curve is found, hems and pant hems are accurate, and cuffs keep their sides when the subject turns.
+
+use recmv::body::BodyModel;
+use recmv::garment::{CurveName, GarmentType};
+use recmv::recon::curves2d::{CurveScore, ExtractOptions, evaluate, extract_frame, project_joints, truth_curves};
+use recmv::synth::{Motion, Synth, SynthOptions, generate};
+
+/// Recall/precision tolerance at noise 0: half a pixel of quantization on each side plus the truth's
+/// chords between boundary vertices, with margin.
+const TOLERANCE: f32 = 3.0;
+
+fn capture(garments: &[GarmentType], motion: Motion, frames: usize) -> (BodyModel, Synth) {
+    let body = BodyModel::embedded().unwrap();
+    let s = generate(
+        &body,
+        &SynthOptions {
+            garments: garments.to_vec(),
+            motion,
+            frames,
+            size: 256,
+            seed: 3,
+            noise: 0,
+        },
+    )
+    .unwrap();
+    (body, s)
+}
+
+/// Per-frame scores of every frame of a capture.
+fn scores(body: &BodyModel, s: &Synth) -> Vec<CurveScore> {
+    let garments = &s.options.garments;
+    let shaped = body.shaped(&s.capture.body.betas).unwrap();
+    s.capture
+        .frames
+        .iter()
+        .zip(&s.frames)
+        .map(|(f, t)| {
+            let joints = project_joints(body, &shaped, &s.capture.camera, f);
+            let ex = extract_frame(f, s.capture.scheme, garments, &joints, &ExtractOptions::default());
+            evaluate(&ex, &truth_curves(&t.curves2d, garments), TOLERANCE)
+        })
+        .collect()
+}
+
+#[test]
+fn every_visible_curve_is_found_and_hems_are_accurate() {
+    let outfit = [GarmentType::LongSleeveUpper, GarmentType::LongPants];
+    let (body, s) = capture(&outfit, Motion::Rotate, 6);
+    let per_frame = scores(&body, &s);
+    for (f, sc) in per_frame.iter().enumerate() {
+        for c in &sc.per_curve {
+            if c.true_length > 6.0 {
+                assert!(c.extracted_length > 0.0, "frame {f}: {} is visible but not found", c.curve);
+            }
+        }
+    }
+    let all = CurveScore::combine(&per_frame);
+    eprintln!(
+        "mean {:.2} px, recall {:.3}, precision {:.3}",
+        all.mean_distance_px, all.recall_by_length, all.precision_by_length
+    );
+    assert!(all.mean_distance_px <= 1.5, "{}", all.mean_distance_px);
+    assert!(all.precision_by_length >= 0.9, "{}", all.precision_by_length);
+    assert!(all.recall_by_length >= 0.9, "{}", all.recall_by_length);
+    for name in [CurveName::UpperBottom, CurveName::LeftPant, CurveName::RightPant] {
+        let c = all.curve(name).unwrap();
+        eprintln!("{name}: mean {:.2} recall {:.3} precision {:.3}", c.mean_distance_px(), c.recall(), c.precision());
+        assert!(c.mean_distance_px() <= 1.0, "{name}: {}", c.mean_distance_px());
+        assert!(c.recall() >= 0.9 && c.precision() >= 0.9, "{name}: {c:?}");
+    }
+    // The neckline's and cuffs' truth includes their back halves seen over the garment's own inside or
+    // along its silhouette, which no label boundary shows; a cuff is a few pixels at this size.
+    for name in [CurveName::Neck, CurveName::LeftCuff, CurveName::RightCuff] {
+        let c = all.curve(name).unwrap();
+        eprintln!("{name}: mean {:.2} recall {:.3} precision {:.3}", c.mean_distance_px(), c.recall(), c.precision());
+        assert!(c.recall() >= 0.8 && c.precision() >= 0.75, "{name}: {c:?}");
+    }
+}
+
+#[test]
+fn a_skirt_and_a_dress_hem_are_found_against_legs_and_background() {
+    for outfit in [vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt], vec![GarmentType::Dress]] {
+        let (body, s) = capture(&outfit, Motion::Walk, 4);
+        let all = CurveScore::combine(&scores(&body, &s));
+        let hem = all.curve(CurveName::BottomCurve).unwrap();
+        eprintln!("{outfit:?} hem: mean {:.2} recall {:.3} precision {:.3}", hem.mean_distance_px(), hem.recall(), hem.precision());
+        assert!(hem.mean_distance_px() <= 1.0);
+        assert!(hem.recall() >= 0.9 && hem.precision() >= 0.95, "{hem:?}");
+    }
+}
+
+#[test]
+fn cuffs_keep_their_sides_when_the_subject_faces_away() {
+    let outfit = [GarmentType::LongSleeveUpper, GarmentType::LongPants];
+    // Seven frames of a full turn: frame 3 is half way, the subject's back to the camera.
+    let (body, s) = capture(&outfit, Motion::Rotate, 7);
+    let yaw = recmv::synth::root_yaw(s.truth.frames[3].pose[..3].try_into().unwrap());
+    let turn = (yaw.rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs();
+    assert!(turn < 0.3, "frame 3 faces away: yaw {yaw}");
+    let garments = &s.options.garments;
+    let shaped = body.shaped(&s.capture.body.betas).unwrap();
+    let frame = &s.capture.frames[3];
+    let joints = project_joints(&body, &shaped, &s.capture.camera, frame);
+    let ex = extract_frame(frame, s.capture.scheme, garments, &joints, &ExtractOptions::default());
+    let truth = truth_curves(&s.frames[3].curves2d, garments);
+    let sc = evaluate(&ex, &truth, TOLERANCE);
+    // The same extraction with the names swapped: what a left/right mix-up would score.
+    let mut swapped = ex.clone();
+    for (c, _) in &mut swapped.curves {
+        *c = match *c {
+            CurveName::LeftCuff => CurveName::RightCuff,
+            CurveName::RightCuff => CurveName::LeftCuff,
+            o => o,
+        };
+    }
+    let wrong = evaluate(&swapped, &truth, TOLERANCE);
+    for name in [CurveName::LeftCuff, CurveName::RightCuff] {
+        let (c, w) = (sc.curve(name).unwrap(), wrong.curve(name).unwrap());
+        assert!(c.true_length > 5.0 && c.extracted_length > 5.0, "{name}: {c:?}");
+        assert!(c.precision() >= 0.9 && c.mean_distance_px() <= 1.5, "{name}: {c:?}");
+        assert!(w.precision() < 0.1, "{name} swapped: {w:?}");
+    }
+    // Facing away, the subject's left hand is on the image's left.
+    let mean_x = |name: CurveName| {
+        let pts: Vec<[f32; 2]> = ex.get(name).unwrap().iter().flatten().copied().collect();
+        pts.iter().map(|p| p[0]).sum::<f32>() / pts.len() as f32
+    };
+    assert!(mean_x(CurveName::LeftCuff) < mean_x(CurveName::RightCuff));
+}
