@@ -37,8 +37,7 @@ pub struct ExtractOptions {
     /// body's direction there: down the body for hems, towards the hand or foot for cuffs and pant hems.
     pub max_angle_deg: f32,
     /// The same for a hem or cuff seen against the background, which is stricter: silhouettes are
-    /// everywhere, and only the end of a tube faces along the limb. Under 45 degrees, so the side of a
-    /// square corner (whose estimated normal is diagonal) is not read as its bottom.
+    /// everywhere, and only the end of a tube faces along the limb.
     pub max_background_angle_deg: f32,
     /// Left and right limbs closer than this share of the torso's length to a boundary point are
     /// told apart by which side faces the camera.
@@ -58,7 +57,7 @@ impl Default for ExtractOptions {
             min_piece_px: 4.0,
             normal_radius: 3,
             max_angle_deg: 70.0,
-            max_background_angle_deg: 40.0,
+            max_background_angle_deg: 45.0,
             side_tie_ratio: 0.08,
             max_pair_points: 8,
             snap_max_px: 1000f32.sqrt(),

@@ -114,25 +114,20 @@ struct Context<'a> {
 }
 
 impl Context<'_> {
-    /// Outward unit normal of the region of pixels labelled like `inside` (a set), at pixel (x, y):
-    /// minus the first moment of the region over a square window.
-    fn normal(&self, x: usize, y: usize, inside: &[bool; 256]) -> [f32; 2] {
-        let r = self.options.normal_radius.max(1) as i64;
+    /// Outward unit normal, at a crack's midpoint, of the region of pixels whose labels are in
+    /// `inside`: minus the region's first moment over a square window centred on the crack. Centring on
+    /// the crack rather than on a pixel keeps the side of a square corner facing sideways.
+    fn normal(&self, mid: [f32; 2], inside: &[bool; 256]) -> [f32; 2] {
+        let r = self.options.normal_radius.max(1) as f32 + 0.5;
+        let (x0, x1) = ((mid[0] - r).ceil().max(0.0) as usize, (mid[0] + r).floor() as usize);
+        let (y0, y1) = ((mid[1] - r).ceil().max(0.0) as usize, (mid[1] + r).floor() as usize);
         let (mut gx, mut gy) = (0.0f32, 0.0f32);
-        for dy in -r..=r {
-            let yy = y as i64 + dy;
-            if yy < 0 || yy >= self.h as i64 {
-                continue;
-            }
-            let row = yy as usize * self.w;
-            for dx in -r..=r {
-                let xx = x as i64 + dx;
-                if xx < 0 || xx >= self.w as i64 {
-                    continue;
-                }
-                if inside[self.labels[row + xx as usize] as usize] {
-                    gx += dx as f32;
-                    gy += dy as f32;
+        for y in y0..=y1.min(self.h - 1) {
+            let row = y * self.w;
+            for x in x0..=x1.min(self.w - 1) {
+                if inside[self.labels[row + x] as usize] {
+                    gx += x as f32 - mid[0];
+                    gy += y as f32 - mid[1];
                 }
             }
         }
@@ -362,7 +357,7 @@ pub(crate) fn boundary_edges(
                 continue;
             }
             let set = &inside[garment_index(g)];
-            let normal = || ctx.normal(here.0, here.1, set);
+            let normal = || ctx.normal(mid, set);
             let other = match owner[there as usize] {
                 Some(o) if o.is_bottom() => Kind::LowerCloth,
                 Some(_) => Kind::UpperCloth,
