@@ -87,7 +87,13 @@ fn points(lines: &[Vec<[f32; 2]>]) -> Vec<[f32; 2]> {
 #[test]
 fn a_box_of_upper_clothes_over_pants_gives_the_exact_hem_and_neckline() {
     let f = frame(scene(), Vec::new());
-    let out = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &joints(), &ExtractOptions::default());
+    let out = extract_frame(
+        &f,
+        LabelScheme::Atr,
+        &OUTFIT,
+        &joints(),
+        &ExtractOptions::default(),
+    );
     assert_eq!(out.frame, 7);
     let names: Vec<CurveName> = out.curves.iter().map(|c| c.0).collect();
     assert_eq!(
@@ -106,7 +112,9 @@ fn a_box_of_upper_clothes_over_pants_gives_the_exact_hem_and_neckline() {
     assert_eq!(hem.len(), 1, "{hem:?}");
     let p = points(hem);
     assert!(p.iter().all(|q| q[1] == 199.5), "{p:?}");
-    let (lo, hi) = p.iter().fold((f32::MAX, f32::MIN), |(a, b), q| (a.min(q[0]), b.max(q[0])));
+    let (lo, hi) = p
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(a, b), q| (a.min(q[0]), b.max(q[0])));
     assert_eq!((lo, hi), (80.0, 119.0));
     for w in hem[0].windows(2) {
         assert!((w[1][0] - w[0][0]).abs() <= 2.0 + 1e-4);
@@ -114,7 +122,9 @@ fn a_box_of_upper_clothes_over_pants_gives_the_exact_hem_and_neckline() {
     // The neckline: between the face's columns 90..=109, midway between rows 99 and 100.
     let neck = points(out.get(CurveName::Neck).unwrap());
     assert!(!neck.is_empty() && neck.iter().all(|q| q[1] == 99.5), "{neck:?}");
-    let (lo, hi) = neck.iter().fold((f32::MAX, f32::MIN), |(a, b), q| (a.min(q[0]), b.max(q[0])));
+    let (lo, hi) = neck
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(a, b), q| (a.min(q[0]), b.max(q[0])));
     assert_eq!((lo, hi), (90.0, 109.0));
     // Arms along the box's sides face sideways, not along the arm: an arm beside the garment, not a cuff.
     assert!(out.get(CurveName::LeftCuff).unwrap().is_empty());
@@ -156,11 +166,23 @@ fn sleeve_ends_are_cuffs_on_their_own_side() {
         }
     }
     let f = frame(m, Vec::new());
-    let out = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &joints(), &ExtractOptions::default());
+    let out = extract_frame(
+        &f,
+        LabelScheme::Atr,
+        &OUTFIT,
+        &joints(),
+        &ExtractOptions::default(),
+    );
     let left = points(out.get(CurveName::LeftCuff).unwrap());
     let right = points(out.get(CurveName::RightCuff).unwrap());
-    assert!(!left.is_empty() && left.iter().all(|q| q[1] == 199.5 && q[0] >= 120.0), "{left:?}");
-    assert!(!right.is_empty() && right.iter().all(|q| q[1] == 199.5 && q[0] <= 79.0), "{right:?}");
+    assert!(
+        !left.is_empty() && left.iter().all(|q| q[1] == 199.5 && q[0] >= 120.0),
+        "{left:?}"
+    );
+    assert!(
+        !right.is_empty() && right.iter().all(|q| q[1] == 199.5 && q[0] <= 79.0),
+        "{right:?}"
+    );
 }
 
 #[test]
@@ -194,10 +216,22 @@ fn labelme_endpoint_pairs_snap_to_the_garment_contour() {
     assert!(p.iter().all(|q| q[1] == 199.5), "{p:?}");
     assert_eq!((p[0][0], p[p.len() - 1][0]), (82.0, 117.0));
     assert_eq!(out.get(CurveName::Neck).unwrap()[0].len(), 10);
-    assert_eq!(out.get(CurveName::LeftPant).unwrap(), &[vec![[10.0, 10.0], [20.0, 10.0]]]);
+    assert_eq!(
+        out.get(CurveName::LeftPant).unwrap(),
+        &[vec![[10.0, 10.0], [20.0, 10.0]]]
+    );
     assert!(out.get(CurveName::RightCuff).unwrap().is_empty());
     // frame_curves prefers the labels; a frame without labels is extracted.
-    assert_eq!(frame_curves(&f, LabelScheme::Atr, &OUTFIT, &joints(), &ExtractOptions::default()), out);
+    assert_eq!(
+        frame_curves(
+            &f,
+            LabelScheme::Atr,
+            &OUTFIT,
+            &joints(),
+            &ExtractOptions::default()
+        ),
+        out
+    );
     let bare = frame(scene(), Vec::new());
     assert!(from_curve_labels(&bare, LabelScheme::Atr, &OUTFIT, &ExtractOptions::default()).is_none());
 }
@@ -230,6 +264,16 @@ fn empty_and_odd_maps_give_empty_curves() {
     }
     let f = frame(m, Vec::new());
     let _ = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &[[f32::NAN; 2]; 24], &opts);
-    let _ = extract_frame(&f, LabelScheme::Lip, &[GarmentType::Coat, GarmentType::Skirt], &joints(), &opts);
-    assert!(extract_frame(&f, LabelScheme::Atr, &[], &joints(), &opts).curves.is_empty());
+    let _ = extract_frame(
+        &f,
+        LabelScheme::Lip,
+        &[GarmentType::Coat, GarmentType::Skirt],
+        &joints(),
+        &opts,
+    );
+    assert!(
+        extract_frame(&f, LabelScheme::Atr, &[], &joints(), &opts)
+            .curves
+            .is_empty()
+    );
 }

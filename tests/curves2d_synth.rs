@@ -3,7 +3,9 @@
 
 use recmv::body::BodyModel;
 use recmv::garment::{CurveName, GarmentType};
-use recmv::recon::curves2d::{CurveScore, ExtractOptions, evaluate, extract_frame, project_joints, truth_curves};
+use recmv::recon::curves2d::{
+    CurveScore, ExtractOptions, evaluate, extract_frame, project_joints, truth_curves,
+};
 use recmv::synth::{Motion, Synth, SynthOptions, generate};
 
 /// Recall/precision tolerance at noise 0: half a pixel of quantization on each side plus the truth's
@@ -51,7 +53,11 @@ fn every_visible_curve_is_found_and_hems_are_accurate() {
     for (f, sc) in per_frame.iter().enumerate() {
         for c in &sc.per_curve {
             if c.true_length > 6.0 {
-                assert!(c.extracted_length > 0.0, "frame {f}: {} is visible but not found", c.curve);
+                assert!(
+                    c.extracted_length > 0.0,
+                    "frame {f}: {} is visible but not found",
+                    c.curve
+                );
             }
         }
     }
@@ -65,7 +71,12 @@ fn every_visible_curve_is_found_and_hems_are_accurate() {
     assert!(all.recall_by_length >= 0.9, "{}", all.recall_by_length);
     for name in [CurveName::UpperBottom, CurveName::LeftPant, CurveName::RightPant] {
         let c = all.curve(name).unwrap();
-        eprintln!("{name}: mean {:.2} recall {:.3} precision {:.3}", c.mean_distance_px(), c.recall(), c.precision());
+        eprintln!(
+            "{name}: mean {:.2} recall {:.3} precision {:.3}",
+            c.mean_distance_px(),
+            c.recall(),
+            c.precision()
+        );
         assert!(c.mean_distance_px() <= 1.0, "{name}: {}", c.mean_distance_px());
         assert!(c.recall() >= 0.9 && c.precision() >= 0.9, "{name}: {c:?}");
     }
@@ -73,18 +84,31 @@ fn every_visible_curve_is_found_and_hems_are_accurate() {
     // along its silhouette, which no label boundary shows; a cuff is a few pixels at this size.
     for name in [CurveName::Neck, CurveName::LeftCuff, CurveName::RightCuff] {
         let c = all.curve(name).unwrap();
-        eprintln!("{name}: mean {:.2} recall {:.3} precision {:.3}", c.mean_distance_px(), c.recall(), c.precision());
+        eprintln!(
+            "{name}: mean {:.2} recall {:.3} precision {:.3}",
+            c.mean_distance_px(),
+            c.recall(),
+            c.precision()
+        );
         assert!(c.recall() >= 0.8 && c.precision() >= 0.75, "{name}: {c:?}");
     }
 }
 
 #[test]
 fn a_skirt_and_a_dress_hem_are_found_against_legs_and_background() {
-    for outfit in [vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt], vec![GarmentType::Dress]] {
+    for outfit in [
+        vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt],
+        vec![GarmentType::Dress],
+    ] {
         let (body, s) = capture(&outfit, Motion::Walk, 4);
         let all = CurveScore::combine(&scores(&body, &s));
         let hem = all.curve(CurveName::BottomCurve).unwrap();
-        eprintln!("{outfit:?} hem: mean {:.2} recall {:.3} precision {:.3}", hem.mean_distance_px(), hem.recall(), hem.precision());
+        eprintln!(
+            "{outfit:?} hem: mean {:.2} recall {:.3} precision {:.3}",
+            hem.mean_distance_px(),
+            hem.recall(),
+            hem.precision()
+        );
         assert!(hem.mean_distance_px() <= 1.0);
         assert!(hem.recall() >= 0.9 && hem.precision() >= 0.95, "{hem:?}");
     }
@@ -102,7 +126,13 @@ fn cuffs_keep_their_sides_when_the_subject_faces_away() {
     let shaped = body.shaped(&s.capture.body.betas).unwrap();
     let frame = &s.capture.frames[3];
     let joints = project_joints(&body, &shaped, &s.capture.camera, frame);
-    let ex = extract_frame(frame, s.capture.scheme, garments, &joints, &ExtractOptions::default());
+    let ex = extract_frame(
+        frame,
+        s.capture.scheme,
+        garments,
+        &joints,
+        &ExtractOptions::default(),
+    );
     let truth = truth_curves(&s.frames[3].curves2d, garments);
     let sc = evaluate(&ex, &truth, TOLERANCE);
     // The same extraction with the names swapped: what a left/right mix-up would score.
@@ -118,7 +148,10 @@ fn cuffs_keep_their_sides_when_the_subject_faces_away() {
     for name in [CurveName::LeftCuff, CurveName::RightCuff] {
         let (c, w) = (sc.curve(name).unwrap(), wrong.curve(name).unwrap());
         assert!(c.true_length > 5.0 && c.extracted_length > 5.0, "{name}: {c:?}");
-        assert!(c.precision() >= 0.9 && c.mean_distance_px() <= 1.5, "{name}: {c:?}");
+        assert!(
+            c.precision() >= 0.9 && c.mean_distance_px() <= 1.5,
+            "{name}: {c:?}"
+        );
         assert!(w.precision() < 0.1, "{name} swapped: {w:?}");
     }
     // Facing away, the subject's left hand is on the image's left.

@@ -76,7 +76,11 @@ fn chain(edges: &[&Edge]) -> Vec<Vec<usize>> {
     };
     // Open paths start at corners of odd degree; what is left are loops. Corners in a fixed order keep
     // the result deterministic.
-    let mut ends: Vec<u32> = at.iter().filter(|(_, l)| l.len() % 2 == 1).map(|(c, _)| *c).collect();
+    let mut ends: Vec<u32> = at
+        .iter()
+        .filter(|(_, l)| l.len() % 2 == 1)
+        .map(|(c, _)| *c)
+        .collect();
     ends.sort_unstable();
     for c in ends {
         while let Some(&e) = at[&c].iter().find(|&&e| !used[e]) {
@@ -142,7 +146,11 @@ pub(crate) fn resample(line: &[[f32; 2]], spacing: f32) -> Vec<[f32; 2]> {
             let (a, b) = (line[seg], line[seg + 1]);
             let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
             if seg_start + len >= target || seg + 2 >= line.len() {
-                let t = if len > 0.0 { ((target - seg_start) / len).clamp(0.0, 1.0) } else { 0.0 };
+                let t = if len > 0.0 {
+                    ((target - seg_start) / len).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
                 break;
             }

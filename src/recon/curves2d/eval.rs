@@ -13,6 +13,9 @@ use crate::recon::curves::stage::observed_name;
 
 const SAMPLE_PX: f32 = 0.5;
 
+/// A curve's visible pieces: its name and polylines in pixels.
+pub type CurveRuns = (CurveName, Vec<Vec<[f32; 2]>>);
+
 /// Sums for one curve, kept as sums so frames and captures add up.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct CurveStats {
@@ -171,11 +174,16 @@ fn covered(lines: &[Vec<[f32; 2]>], other: &[Vec<[f32; 2]>], tolerance: f32) -> 
 /// pixels for recall and precision.
 pub fn evaluate(
     extracted: &crate::recon::curves::stage::FrameCurves,
-    truth: &[(CurveName, Vec<Vec<[f32; 2]>>)],
+    truth: &[CurveRuns],
     tolerance_px: f32,
 ) -> CurveScore {
     let mut names: Vec<CurveName> = Vec::new();
-    for c in extracted.curves.iter().map(|c| c.0).chain(truth.iter().map(|t| t.0)) {
+    for c in extracted
+        .curves
+        .iter()
+        .map(|c| c.0)
+        .chain(truth.iter().map(|t| t.0))
+    {
         if !names.contains(&c) {
             names.push(c);
         }
@@ -211,11 +219,8 @@ pub fn evaluate(
 
 /// The true visible curves of a frame keyed by curve name as `FrameCurves` is: per garment runs (as
 /// `synth::FrameTruth::curves2d` holds them), with a bottom's waist left out under an upper garment.
-pub fn truth_curves(
-    per_garment: &[(GarmentType, Vec<(CurveName, Vec<Vec<[f32; 2]>>)>)],
-    outfit: &[GarmentType],
-) -> Vec<(CurveName, Vec<Vec<[f32; 2]>>)> {
-    let mut out: Vec<(CurveName, Vec<Vec<[f32; 2]>>)> = Vec::new();
+pub fn truth_curves(per_garment: &[(GarmentType, Vec<CurveRuns>)], outfit: &[GarmentType]) -> Vec<CurveRuns> {
+    let mut out: Vec<CurveRuns> = Vec::new();
     for (g, curves) in per_garment {
         for (c, runs) in curves {
             let Some(name) = observed_name(*g, *c, outfit) else {
@@ -265,8 +270,17 @@ mod tests {
     fn the_waist_under_an_upper_garment_is_not_truth() {
         let run = vec![vec![[0.0, 0.0], [1.0, 0.0]]];
         let per = vec![
-            (GarmentType::LongSleeveUpper, vec![(CurveName::UpperBottom, run.clone())]),
-            (GarmentType::LongPants, vec![(CurveName::UpperBottom, run.clone()), (CurveName::LeftPant, run.clone())]),
+            (
+                GarmentType::LongSleeveUpper,
+                vec![(CurveName::UpperBottom, run.clone())],
+            ),
+            (
+                GarmentType::LongPants,
+                vec![
+                    (CurveName::UpperBottom, run.clone()),
+                    (CurveName::LeftPant, run.clone()),
+                ],
+            ),
         ];
         let outfit = [GarmentType::LongSleeveUpper, GarmentType::LongPants];
         let t = truth_curves(&per, &outfit);

@@ -46,7 +46,9 @@ fn owner(curve: CurveName, outfit: &[GarmentType]) -> Option<GarmentType> {
 /// each without its closing repeat.
 fn contour_loops(mask: &[bool], w: usize, h: usize) -> Vec<Vec<[f32; 2]>> {
     // Cracks as (corner a, corner b, midpoint) with corners indexed y * (w + 1) + x.
-    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && mask[y as usize * w + x as usize];
+    let inside = |x: i64, y: i64| {
+        x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && mask[y as usize * w + x as usize]
+    };
     let corner = |x: i64, y: i64| (y * (w as i64 + 1) + x) as u32;
     let mut cracks: Vec<([u32; 2], [f32; 2])> = Vec::new();
     for y in 0..h as i64 {
@@ -179,10 +181,12 @@ pub fn from_curve_labels(
             let loops = &contours.iter().find(|(o, _)| *o == g).expect("just added").1;
             points
                 .chunks_exact(2)
-                .map(|pair| match snap_pair(loops, pair[0], pair[1], options.snap_max_px) {
-                    Some(arc) => resample(&arc, options.spacing_px),
-                    None => vec![pair[0], pair[1]],
-                })
+                .map(
+                    |pair| match snap_pair(loops, pair[0], pair[1], options.snap_max_px) {
+                        Some(arc) => resample(&arc, options.spacing_px),
+                        None => vec![pair[0], pair[1]],
+                    },
+                )
                 .collect()
         };
         if let Some((_, out)) = curves.iter_mut().find(|(c, _)| *c == curve) {
@@ -229,8 +233,17 @@ mod tests {
         assert!(arc.iter().all(|p| (p[1] - 11.5).abs() < 1e-6), "{arc:?}");
         assert_eq!(arc.len(), 18);
         assert!(snap_pair(&loops, [3.0, 40.0], [20.0, 12.8], 10.0).is_none());
-        assert_eq!(owner(CurveName::UpperBottom, &[GarmentType::LongPants, GarmentType::LongSleeveUpper]), Some(GarmentType::LongSleeveUpper));
-        assert_eq!(owner(CurveName::UpperBottom, &[GarmentType::Skirt]), Some(GarmentType::Skirt));
+        assert_eq!(
+            owner(
+                CurveName::UpperBottom,
+                &[GarmentType::LongPants, GarmentType::LongSleeveUpper]
+            ),
+            Some(GarmentType::LongSleeveUpper)
+        );
+        assert_eq!(
+            owner(CurveName::UpperBottom, &[GarmentType::Skirt]),
+            Some(GarmentType::Skirt)
+        );
         assert_eq!(curve_named("left_pant"), Some(CurveName::LeftPant));
         assert_eq!(curve_named("sleeve"), None);
     }

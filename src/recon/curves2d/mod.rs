@@ -19,7 +19,7 @@ use crate::capture::{Frame, LabelScheme};
 use crate::garment::{CurveName, GarmentType};
 use crate::recon::curves::stage::FrameCurves;
 
-pub use eval::{CurveScore, CurveStats, evaluate, truth_curves};
+pub use eval::{CurveRuns, CurveScore, CurveStats, evaluate, truth_curves};
 pub use labelme::{from_curve_labels, snap_pair};
 
 /// Knobs of the extraction; the defaults are what the synthetic benchmark was measured with.
@@ -124,7 +124,12 @@ pub fn extract_frame(
 
 /// The posed body joints of a frame projected into its image: what `extract_frame` needs. Joints
 /// behind the camera are NaN, which the extraction treats as unknown.
-pub fn project_joints(body: &BodyModel, shaped: &ShapedBody, camera: &Camera, frame: &Frame) -> [[f32; 2]; NUM_JOINTS] {
+pub fn project_joints(
+    body: &BodyModel,
+    shaped: &ShapedBody,
+    camera: &Camera,
+    frame: &Frame,
+) -> [[f32; 2]; NUM_JOINTS] {
     let posed = body.pose(shaped, &frame.pose, frame.trans);
     posed.joints.map(|p| {
         camera

@@ -93,7 +93,7 @@ fn cuff_place(g: GarmentType, near: &Nearest) -> bool {
 const NECK_REACH: f32 = 0.4;
 
 /// Share of the upper arm an armhole reaches from the shoulder joint (the armpit's side included).
-const ARMHOLE_REACH: f32 = 0.45;
+const ARMHOLE_REACH: f32 = 0.3;
 
 fn sleeved(g: GarmentType) -> bool {
     matches!(
@@ -119,8 +119,14 @@ impl Context<'_> {
     /// the crack rather than on a pixel keeps the side of a square corner facing sideways.
     fn normal(&self, mid: [f32; 2], inside: &[bool; 256]) -> [f32; 2] {
         let r = self.options.normal_radius.max(1) as f32 + 0.5;
-        let (x0, x1) = ((mid[0] - r).ceil().max(0.0) as usize, (mid[0] + r).floor() as usize);
-        let (y0, y1) = ((mid[1] - r).ceil().max(0.0) as usize, (mid[1] + r).floor() as usize);
+        let (x0, x1) = (
+            (mid[0] - r).ceil().max(0.0) as usize,
+            (mid[0] + r).floor() as usize,
+        );
+        let (y0, y1) = (
+            (mid[1] - r).ceil().max(0.0) as usize,
+            (mid[1] + r).floor() as usize,
+        );
         let (mut gx, mut gy) = (0.0f32, 0.0f32);
         for y in y0..=y1.min(self.h - 1) {
             let row = y * self.w;
@@ -178,7 +184,8 @@ fn classify(
                 // An arm held against the side joins the head's skin too; the neckline stays near the neck.
                 _ => return (sk.neck_distance(mid) <= NECK_REACH * sk.torso_px).then_some((neck, false)),
             };
-            let at_cuff = cuff_place(g, &near) && (!sleeved(g) || dot(normal(), near.direction) >= ctx.cos_other);
+            let at_cuff =
+                cuff_place(g, &near) && (!sleeved(g) || dot(normal(), near.direction) >= ctx.cos_other);
             at_cuff.then_some((cuff, false))
         }
         (true, Kind::LowerCloth | Kind::Leg | Kind::Shoe) => {
@@ -187,7 +194,13 @@ fn classify(
         (true, Kind::UpperCloth) => (g == GarmentType::Coat).then_some((CurveName::Opening, false)),
         (true, Kind::Background) => {
             let limbs: &[Limb] = if sleeved(g) {
-                &[Limb::Trunk, Limb::LeftArm, Limb::RightArm, Limb::LeftLeg, Limb::RightLeg]
+                &[
+                    Limb::Trunk,
+                    Limb::LeftArm,
+                    Limb::RightArm,
+                    Limb::LeftLeg,
+                    Limb::RightLeg,
+                ]
             } else {
                 &[Limb::Trunk, Limb::LeftLeg, Limb::RightLeg]
             };
@@ -229,9 +242,9 @@ fn classify(
             };
             faces_along(ctx.cos_background, limb).then_some((name, true))
         }
-        (false, Kind::Head | Kind::UpperCloth) => {
-            (!ctx.has_upper && dot(normal(), sk.down) <= -ctx.cos_other).then_some((CurveName::UpperBottom, false))
-        }
+        (false, Kind::Head | Kind::UpperCloth) => (!ctx.has_upper
+            && dot(normal(), sk.down) <= -ctx.cos_other)
+            .then_some((CurveName::UpperBottom, false)),
         (false, Kind::Arm | Kind::LowerCloth) => None,
     }
 }
@@ -349,7 +362,7 @@ pub(crate) fn boundary_edges(
     let mut edges = Vec::new();
     let mut consider = |a: (usize, usize), b: (usize, usize), corners: [u32; 2], mid: [f32; 2]| {
         let (la, lb) = (labels[a.1 * w + a.0], labels[b.1 * w + b.0]);
-        for (own, here, there, far) in [(la, a, lb, b), (lb, b, la, a)] {
+        for (own, there, far) in [(la, lb, b), (lb, la, a)] {
             let Some(g) = owner[own as usize] else {
                 continue;
             };
@@ -365,7 +378,9 @@ pub(crate) fn boundary_edges(
             };
             let on_head = head[far.1 * w + far.0];
             if let Some((curve, background)) = classify(&ctx, g, other, on_head, mid, &normal) {
-                let free = background && curve == CurveName::BottomCurve && matches!(g, GarmentType::Skirt | GarmentType::Dress);
+                let free = background
+                    && curve == CurveName::BottomCurve
+                    && matches!(g, GarmentType::Skirt | GarmentType::Dress);
                 edges.push(Edge {
                     curve,
                     background,

@@ -83,7 +83,11 @@ pub(crate) fn segment_distance(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
     let ab = sub(b, a);
     let ap = sub(p, a);
     let len2 = dot(ab, ab);
-    let t = if len2 > 1e-12 { (dot(ap, ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 1e-12 {
+        (dot(ap, ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let d = [ap[0] - t * ab[0], ap[1] - t * ab[1]];
     let r = dot(d, d).sqrt();
     if r.is_finite() { r } else { f32::INFINITY }
@@ -98,7 +102,11 @@ impl Skeleton {
             .unwrap_or([0.0, 1.0]);
         let up = sub(j[NECK], j[PELVIS]);
         let torso_px = dot(up, up).sqrt();
-        let torso_px = if torso_px.is_finite() && torso_px > 1.0 { torso_px } else { 100.0 };
+        let torso_px = if torso_px.is_finite() && torso_px > 1.0 {
+            torso_px
+        } else {
+            100.0
+        };
         // Toes point where the body faces. Facing image-right with the head up (a cross product > 0 in
         // y-down pixels) puts the subject's right side nearer the camera.
         let toes = [
@@ -107,8 +115,9 @@ impl Skeleton {
         ];
         let cross = up[0] * toes[1] - up[1] * toes[0];
         let toe_len = dot(toes, toes).sqrt();
-        let near_left = (cross.is_finite() && toe_len > 0.02 * torso_px && cross.abs() > 0.3 * toe_len * torso_px)
-            .then_some(cross < 0.0);
+        let near_left =
+            (cross.is_finite() && toe_len > 0.02 * torso_px && cross.abs() > 0.3 * toe_len * torso_px)
+                .then_some(cross < 0.0);
         Self {
             joints: j,
             down,
@@ -161,7 +170,9 @@ impl Skeleton {
         }
         for &(l, a, b) in &FEET {
             if l == limb {
-                best.distance = best.distance.min(segment_distance(p, self.joints[a], self.joints[b]));
+                best.distance = best
+                    .distance
+                    .min(segment_distance(p, self.joints[a], self.joints[b]));
             }
         }
         best
@@ -237,8 +248,14 @@ mod tests {
         assert!(s.down[1] > 0.99, "{:?}", s.down);
         assert_eq!(s.torso_px, 100.0);
         let limbs = [Limb::Trunk, Limb::LeftArm, Limb::RightArm];
-        assert_eq!(s.nearest_of(&limbs, [158.0, 185.0], 0.08).unwrap().0, Limb::LeftArm);
-        assert_eq!(s.nearest_of(&limbs, [42.0, 185.0], 0.08).unwrap().0, Limb::RightArm);
+        assert_eq!(
+            s.nearest_of(&limbs, [158.0, 185.0], 0.08).unwrap().0,
+            Limb::LeftArm
+        );
+        assert_eq!(
+            s.nearest_of(&limbs, [42.0, 185.0], 0.08).unwrap().0,
+            Limb::RightArm
+        );
         assert_eq!(s.nearest_of(&limbs, [100.0, 110.0], 0.08).unwrap().0, Limb::Trunk);
         // Toes point at the camera (down in the image): no side is known to be nearer.
         assert_eq!(s.near_left, None);
@@ -248,7 +265,16 @@ mod tests {
     fn overlapping_limbs_go_to_the_side_facing_the_camera() {
         // Side view facing image right: both arms hang at the same place, toes point right.
         let mut j = front();
-        for (l, r) in [(16, 17), (18, 19), (20, 21), (22, 23), (1, 2), (4, 5), (7, 8), (10, 11)] {
+        for (l, r) in [
+            (16, 17),
+            (18, 19),
+            (20, 21),
+            (22, 23),
+            (1, 2),
+            (4, 5),
+            (7, 8),
+            (10, 11),
+        ] {
             j[l][0] = 100.0 + 0.5;
             j[r][0] = 100.0 - 0.5;
         }
@@ -257,13 +283,19 @@ mod tests {
         let s = Skeleton::new(&j);
         assert_eq!(s.near_left, Some(false));
         let limbs = [Limb::LeftArm, Limb::RightArm];
-        assert_eq!(s.nearest_of(&limbs, [103.0, 190.0], 0.08).unwrap().0, Limb::RightArm);
+        assert_eq!(
+            s.nearest_of(&limbs, [103.0, 190.0], 0.08).unwrap().0,
+            Limb::RightArm
+        );
         // Facing image left instead: the left side is near.
         j[10] = [75.0, 326.0];
         j[11] = [75.0, 326.0];
         let s = Skeleton::new(&j);
         assert_eq!(s.near_left, Some(true));
-        assert_eq!(s.nearest_of(&limbs, [97.0, 190.0], 0.08).unwrap().0, Limb::LeftArm);
+        assert_eq!(
+            s.nearest_of(&limbs, [97.0, 190.0], 0.08).unwrap().0,
+            Limb::LeftArm
+        );
     }
 
     #[test]
