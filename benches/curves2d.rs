@@ -26,7 +26,7 @@ fn main() {
         vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt],
     ];
     println!(
-        "{:<34} {:>7} {:>7} {:>7} {:>9}  worst curve (mean px / recall / precision)",
+        "{:<40} {:>7} {:>7} {:>7} {:>9}  worst curve (mean px / recall / precision)",
         "configuration", "mean px", "recall", "prec.", "ms/frame"
     );
     for noise in [0u8, 1] {
@@ -76,7 +76,7 @@ fn main() {
                 let names: Vec<&str> = garments.iter().map(|g| g.as_str()).collect();
                 let label = format!("{} {} n{noise}", names.join("+"), motion.as_str());
                 println!(
-                    "{label:<34} {:>7.2} {:>7.3} {:>7.3} {:>9.2}  {}",
+                    "{label:<40} {:>7.2} {:>7.3} {:>7.3} {:>9.2}  {}",
                     score.mean_distance_px,
                     score.recall_by_length,
                     score.precision_by_length,
@@ -96,7 +96,7 @@ fn main() {
         }
         let sum = CurveScore::combine(&all);
         println!(
-            "{:<34} {:>7.2} {:>7.3} {:>7.3} {:>9.2}  (tolerance {tolerance} px)",
+            "{:<40} {:>7.2} {:>7.3} {:>7.3} {:>9.2}  (tolerance {tolerance} px)",
             format!("all, noise {noise}"),
             sum.mean_distance_px,
             sum.recall_by_length,
