@@ -57,6 +57,19 @@ fn capture_id(tenant: &str, sha256: &str) -> String {
     format!("cap_{}", &hex(&d)[..32])
 }
 
+/// Reads and discards what is left of a refused upload, up to a bound, so a client still sending gets
+/// the 413 answer instead of a broken pipe; past the bound the connection is simply closed.
+async fn drain(stream: &mut axum::body::BodyDataStream, limit: u64) {
+    let bound = limit.saturating_mul(4).clamp(1 << 20, 256 << 20);
+    let mut seen: u64 = 0;
+    while let Some(Ok(chunk)) = stream.next().await {
+        seen += chunk.len() as u64;
+        if seen > bound {
+            break;
+        }
+    }
+}
+
 pub async fn create(
     State(app): State<AppState>,
     tenant: Tenant,
@@ -79,7 +92,9 @@ pub async fn create(
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<u64>().ok());
+    let mut stream = body.into_data_stream();
     if declared.is_some_and(|n| n > limit) {
+        drain(&mut stream, limit).await;
         return Err(ApiError::PayloadTooLarge(limit));
     }
 
@@ -91,11 +106,11 @@ pub async fn create(
     let mut hasher = Sha256::new();
     let mut total: u64 = 0;
     let mut head: Vec<u8> = Vec::with_capacity(4);
-    let mut stream = body.into_data_stream();
     while let Some(chunk) = stream.next().await {
         let chunk = chunk.map_err(|e| ApiError::BadRequest(format!("the upload was interrupted: {e}")))?;
         total += chunk.len() as u64;
         if total > limit {
+            drain(&mut stream, limit).await;
             return Err(ApiError::PayloadTooLarge(limit));
         }
         if head.len() < 4 {
