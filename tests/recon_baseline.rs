@@ -94,7 +94,9 @@ fn baseline_poses_templates_with_the_body_and_exports_them() {
             }
         })
         .collect();
-    assert_eq!(stages, ["templates", "pose", "report"]);
+    // Blank parsing maps: no curves to fit, so the curve stage is skipped with a warning.
+    assert_eq!(stages, ["templates", "curves2d", "pose", "report"]);
+    assert!(events.iter().any(|e| matches!(e, ProgressEvent::Warning { .. })));
 
     let dir = tempfile::tempdir().unwrap();
     let artifacts = recon::write_artifacts(&result, dir.path()).unwrap();

@@ -69,6 +69,24 @@ pub fn write_artifacts(result: &ReconResult, dir: &Path) -> Result<Vec<Artifact>
     put("meshes.zip".into(), &|w| {
         write_frames_zip(seq, w).map_err(export("meshes.zip"))
     })?;
+    if !result.curve_tracks.is_empty() {
+        let mut file = crate::metrics::curves::CurvesFile::default();
+        for c in &result.curve_tracks {
+            file.garments.entry(c.garment.to_string()).or_default().insert(
+                c.curve.to_string(),
+                crate::metrics::curves::CurveEntry {
+                    canonical: c.canonical.clone(),
+                    frames: c.frames.clone(),
+                },
+            );
+        }
+        put("curves.json".into(), &|w| {
+            serde_json::to_writer(w, &file).map_err(|e| ArtifactError::Io {
+                file: "curves.json".into(),
+                source: std::io::Error::other(e),
+            })
+        })?;
+    }
     put("report.json".into(), &|w| {
         serde_json::to_writer_pretty(w, &result.report).map_err(|e| ArtifactError::Io {
             file: "report.json".into(),

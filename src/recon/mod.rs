@@ -10,7 +10,7 @@ pub mod progress;
 pub mod report;
 
 pub use artifacts::{Artifact, ArtifactError, write_artifacts};
-pub use pipeline::{Preset, ReconError, ReconOptions, ReconResult, run};
+pub use pipeline::{CurveTrack, Preset, ReconError, ReconOptions, ReconResult, keyframe_indices, run};
 pub use progress::{
     CancelToken, CheckpointStore, CollectProgress, DirCheckpoints, MemoryCheckpoints, NoProgress,
     ProgressEvent, ProgressSink,

@@ -10,6 +10,10 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::curves::Curve3d;
+use super::curves::fit::FitOptions;
+use super::curves::stage::{CurveContext, FrameCurves, fit_curves, pose_curve};
+use super::curves2d::{ExtractOptions, frame_curves, project_joints};
 use super::progress::{CancelToken, CheckpointStore, ProgressEvent, ProgressSink};
 use super::report::{Report, StageTiming, mask_iou_per_frame};
 use crate::body::{BodyModel, NUM_JOINTS, SkinningField, skinning};
@@ -34,6 +38,26 @@ impl Preset {
             Preset::Preview => 48,
             Preset::Standard => skinning::DEFAULT_RESOLUTION,
             Preset::High => 96,
+        }
+    }
+    /// Keyframes the curve stages fit to.
+    pub fn curve_keyframes(self) -> usize {
+        match self {
+            Preset::Preview => 10,
+            Preset::Standard => 20,
+            Preset::High => 40,
+        }
+    }
+    pub fn curve_fit(self) -> FitOptions {
+        let (rigid_steps, nonrigid_steps) = match self {
+            Preset::Preview => (60, 80),
+            Preset::Standard => (150, 200),
+            Preset::High => (300, 400),
+        };
+        FitOptions {
+            rigid_steps,
+            nonrigid_steps,
+            ..FitOptions::default()
         }
     }
     /// Evaluate mask IoU on every k-th frame.
@@ -90,8 +114,31 @@ pub enum ReconError {
 #[derive(Debug, Clone)]
 pub struct ReconResult {
     pub sequence: Sequence,
+    /// The garments' canonical meshes (aligned templates when the curve stages ran).
     pub templates: Vec<Template>,
+    /// The fitted canonical feature curves (empty when no curves were observed).
+    pub curves: Vec<Curve3d>,
+    pub curve_tracks: Vec<CurveTrack>,
     pub report: Report,
+}
+
+/// One fitted feature curve over the sequence: canonical loop and posed loop per frame.
+#[derive(Debug, Clone)]
+pub struct CurveTrack {
+    pub garment: GarmentType,
+    pub curve: crate::garment::CurveName,
+    pub canonical: Vec<[f32; 3]>,
+    pub frames: Vec<Vec<[f32; 3]>>,
+}
+
+/// `count` frame indices spread evenly over `frames` (all of them when there are fewer).
+pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
+    if frames <= count.max(1) {
+        return (0..frames).collect();
+    }
+    let mut out: Vec<usize> = (0..count).map(|k| k * frames / count).collect();
+    out.dedup();
+    out
 }
 
 #[derive(Serialize, Deserialize)]
@@ -215,7 +262,78 @@ pub fn run(
     };
     finish(s, &mut timings);
 
-    // Stage 2: pose every template in every frame.
+    // Stages 2-3: 2D visible curves on keyframes, then 3D curves fitted to them and the templates aligned.
+    let s = stage("curves2d");
+    let keyframes = keyframe_indices(capture.frames.len(), options.preset.curve_keyframes());
+    let observed: Vec<FrameCurves> = keyframes
+        .par_iter()
+        .map(|&i| {
+            let frame = &capture.frames[i];
+            let joints = project_joints(body, &shaped, &capture.camera, frame);
+            let mut fc = frame_curves(
+                frame,
+                capture.scheme,
+                &garments,
+                &joints,
+                &ExtractOptions::default(),
+            );
+            fc.frame = i;
+            fc
+        })
+        .collect();
+    let pieces: usize = observed
+        .iter()
+        .map(|f| f.curves.iter().map(|(_, p)| p.len()).sum::<usize>())
+        .sum();
+    progress.report(ProgressEvent::Progress {
+        stage: "curves2d".into(),
+        fraction: 1.0,
+        losses: vec![("visible_pieces".into(), pieces as f64)],
+    });
+    finish(s, &mut timings);
+    if cancel.is_cancelled() {
+        return Err(ReconError::Cancelled);
+    }
+    let (templates, curves, curve_reports) = if pieces == 0 {
+        progress.report(ProgressEvent::Warning {
+            message:
+                "no feature curves were found in the parsing maps; the garments keep their template outlines"
+                    .into(),
+        });
+        (templates, Vec::new(), Vec::new())
+    } else {
+        let s = stage("curves");
+        let ctx = CurveContext {
+            body,
+            shaped: &shaped,
+            field: &field,
+            camera: &capture.camera,
+            image_size: capture.image_size,
+            poses: capture.frames.iter().map(|f| (f.pose, f.trans)).collect(),
+        };
+        let report = |fraction: f64, losses: &[(String, f64)]| {
+            progress.report(ProgressEvent::Progress {
+                stage: "curves".into(),
+                fraction,
+                losses: losses.to_vec(),
+            })
+        };
+        let fit = fit_curves(
+            &ctx,
+            &templates,
+            &observed,
+            &options.preset.curve_fit(),
+            &report,
+            &|| cancel.is_cancelled(),
+        );
+        if cancel.is_cancelled() {
+            return Err(ReconError::Cancelled);
+        }
+        finish(s, &mut timings);
+        (fit.templates, fit.curves, fit.per_curve)
+    };
+
+    // Stage 4: pose every template in every frame.
     let s = stage("pose");
     let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
         .iter()
@@ -265,6 +383,25 @@ pub fn run(
             losses: vec![],
         });
     }
+    let curve_tracks: Vec<CurveTrack> = curves
+        .iter()
+        .map(|c| CurveTrack {
+            garment: c.garment,
+            curve: c.name,
+            canonical: c.points().iter().map(|p| p.map(|x| x as f32)).collect(),
+            frames: capture
+                .frames
+                .par_iter()
+                .map(|f| {
+                    pose_curve(
+                        c,
+                        &field,
+                        &body.joint_transforms(&shaped.joints, &f.pose, f.trans).1,
+                    )
+                })
+                .collect(),
+        })
+        .collect();
     let tracks: Vec<GarmentTrack> = templates
         .iter()
         .enumerate()
@@ -293,10 +430,12 @@ pub fn run(
         cancel,
     )?;
     finish(s, &mut timings);
-    let report = Report::new(capture, &sequence, options, iou, timings);
+    let report = Report::new(capture, &sequence, options, iou, timings, curve_reports);
     Ok(ReconResult {
         sequence,
         templates,
+        curves,
+        curve_tracks,
         report,
     })
 }

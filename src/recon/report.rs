@@ -4,6 +4,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::curves::stage::CurveReport;
 use super::pipeline::{ReconError, ReconOptions};
 use super::progress::CancelToken;
 use crate::capture::Capture;
@@ -37,6 +38,8 @@ pub struct Report {
     pub frames: usize,
     pub fps: f32,
     pub garments: Vec<GarmentReport>,
+    /// Per fitted curve: keyframes it was seen in, and its reprojection error (px) after each stage.
+    pub curves: Vec<CurveReport>,
     pub stages: Vec<StageTiming>,
 }
 
@@ -47,6 +50,7 @@ impl Report {
         options: &ReconOptions,
         iou: Vec<Vec<(usize, f64)>>,
         stages: Vec<StageTiming>,
+        curves: Vec<CurveReport>,
     ) -> Self {
         let garments = sequence
             .garments
@@ -66,11 +70,16 @@ impl Report {
             })
             .collect();
         Report {
-            method: "template baseline (skinned templates)".into(),
+            method: if curves.is_empty() {
+                "template baseline (skinned templates)".into()
+            } else {
+                "curve-aware template alignment (REC-MV curves, Laplacian handles)".into()
+            },
             preset: format!("{:?}", options.preset).to_lowercase(),
             frames: capture.frames.len(),
             fps: capture.fps,
             garments,
+            curves,
             stages,
         }
     }

@@ -60,7 +60,7 @@ impl Default for FitOptions {
 }
 
 /// The losses of one evaluation, for progress reports.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct FitLosses {
     pub projection: f64,
     pub slope: f64,

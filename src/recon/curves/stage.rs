@@ -47,7 +47,7 @@ pub struct CurveFit {
     pub per_curve: Vec<CurveReport>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CurveReport {
     pub garment: GarmentType,
     pub curve: CurveName,
