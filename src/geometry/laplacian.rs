@@ -194,21 +194,7 @@ mod tests {
     use super::*;
 
     fn grid(n: usize) -> Mesh {
-        let mut v = Vec::new();
-        for j in 0..=n {
-            for i in 0..=n {
-                v.push([i as f32 / n as f32, j as f32 / n as f32, 0.0]);
-            }
-        }
-        let id = |i: usize, j: usize| (j * (n + 1) + i) as u32;
-        let mut f = Vec::new();
-        for j in 0..n {
-            for i in 0..n {
-                f.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-                f.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-            }
-        }
-        Mesh::new(v, f)
+        crate::geometry::mesh::unit_grid(n)
     }
 
     #[test]

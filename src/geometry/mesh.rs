@@ -322,6 +322,26 @@ fn count_fans(v: u32, faces: &[usize], all: &[[u32; 3]]) -> usize {
     fans
 }
 
+/// A grid of n x n squares on [0, 1]^2 (two triangles each), for tests of mesh algorithms.
+#[cfg(test)]
+pub(crate) fn unit_grid(n: usize) -> Mesh {
+    let mut v = Vec::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            v.push([i as f32 / n as f32, j as f32 / n as f32, 0.0]);
+        }
+    }
+    let id = |i: usize, j: usize| (j * (n + 1) + i) as u32;
+    let mut f = Vec::new();
+    for j in 0..n {
+        for i in 0..n {
+            f.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            f.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
+    }
+    Mesh::new(v, f)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

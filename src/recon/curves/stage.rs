@@ -342,30 +342,10 @@ pub fn pose_curve(curve: &Curve3d, field: &SkinningField, skinning: &SkinningTra
         .collect()
 }
 
-/// Mean distance (metres) from each point of `a` to the closed polyline `b` (point-to-segment), f64.
+/// Mean distance (metres) from each point of `a` to the closed polyline `b`, for error measures.
 pub fn mean_distance_to_loop(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
-    let n = b.len();
-    if a.is_empty() || n < 2 {
-        return f64::INFINITY;
-    }
-    let dist = |p: [f64; 3]| -> f64 {
-        (0..n)
-            .map(|i| {
-                let (s, e) = (b[i], b[(i + 1) % n]);
-                let d = [e[0] - s[0], e[1] - s[1], e[2] - s[2]];
-                let len2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                let t = if len2 > 0.0 {
-                    (((p[0] - s[0]) * d[0] + (p[1] - s[1]) * d[1] + (p[2] - s[2]) * d[2]) / len2)
-                        .clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let q = [s[0] + d[0] * t, s[1] + d[1] * t, s[2] + d[2] * t];
-                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-            })
-            .fold(f64::INFINITY, f64::min)
-    };
-    a.iter().map(|p| dist(*p)).sum::<f64>() / a.len() as f64
+    let f = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|x| x as f32)).collect::<Vec<_>>();
+    crate::metrics::curves::mean_distance_to_loop(&f(a), &f(b)).unwrap_or(f64::INFINITY)
 }
 
 /// A closed loop resampled to `n` points, as f64 (for error measures against true curves).
