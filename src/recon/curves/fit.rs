@@ -51,13 +51,19 @@ impl Default for FitOptions {
         Self {
             rigid_steps: 150,
             nonrigid_steps: 200,
-            huber_px: 20.0,
+            huber_px: 10.0,
             slope_weight: 20.0,
             surface_weight: 2.0e4,
             step_weight: 50.0,
         }
     }
 }
+
+/// Past this many Huber thresholds a residual is treated as an outlier (a false 2D piece, a mislabelled
+/// side) and exerts no pull.
+const OUTLIER_FACTOR: f64 = 3.0;
+/// Weight of the Chamfer direction from projected curve points to the detected pieces.
+const CURVE_TO_TARGET_WEIGHT: f64 = 0.2;
 
 /// The losses of one evaluation, for progress reports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -141,11 +147,15 @@ pub fn projection_gradient(
                 );
                 jac.push(duv_dxc * r_cam * a);
             }
+            let cut = OUTLIER_FACTOR * huber;
             let rho = |d2: f64| -> (f64, f64) {
-                // Value and d(value)/d(d^2).
+                // Value and d(value)/d(d^2): quadratic, then linear (Huber), then flat past `cut`, so a
+                // falsely detected curve piece far away pulls nothing.
                 let d = d2.sqrt();
                 if d <= huber {
                     (d2, 1.0)
+                } else if d > cut {
+                    (huber * (2.0 * cut - huber), 0.0)
                 } else {
                     (huber * (2.0 * d - huber), huber / d.max(1e-12))
                 }
@@ -159,12 +169,14 @@ pub fn projection_gradient(
                     .map(|(j, q)| (j, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)))
                     .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
             };
-            let inv_p = 1.0 / vis.len() as f64;
+            // Detected pieces cover only part of what is visible (the extraction's recall is about 0.8), so
+            // the curve-to-target direction would shrink loops toward what was found; it gets a small weight.
+            let inv_p = CURVE_TO_TARGET_WEIGHT / vis.len() as f64;
             for (k, p) in uv.iter().enumerate() {
                 let (j, d2) = nearest(*p, &obs.targets);
                 let (v, dv) = rho(d2);
                 loss += v * inv_p;
-                reproj += d2.sqrt() * inv_p;
+                reproj += d2.sqrt() / vis.len() as f64;
                 let q = obs.targets[j];
                 guv[k][0] += 2.0 * dv * (p[0] - q[0]) * inv_p;
                 guv[k][1] += 2.0 * dv * (p[1] - q[1]) * inv_p;
