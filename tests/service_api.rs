@@ -110,7 +110,7 @@ async fn upload_job_events_and_result() {
         .filter(|e| e.kind == "stage_finished")
         .map(|e| e.data["data"]["stage"].as_str().unwrap())
         .collect();
-    assert_eq!(finished, ["templates", "pose", "report"]);
+    assert_eq!(finished, ["templates", "curves2d", "curves", "pose", "report"]);
     let progress: Vec<&SseEvent> = events.iter().filter(|e| e.kind == "progress").collect();
     assert!(!progress.is_empty());
     assert!(progress.iter().all(|e| e.data["data"]["losses"].is_object()));
@@ -154,7 +154,7 @@ async fn upload_job_events_and_result() {
         .iter()
         .map(|s| s["stage"].as_str().unwrap())
         .collect();
-    assert_eq!(stages, ["templates", "pose", "report"]);
+    assert_eq!(stages, ["templates", "curves2d", "curves", "pose", "report"]);
     assert_eq!(job["links"]["result"], format!("{job_url}/result.glb"));
 
     let r = c

@@ -96,7 +96,7 @@ async fn kill_9_mid_job_then_restart_finishes_once() {
         .filter(|e| e.kind == "stage_finished")
         .map(|e| e.data["data"]["stage"].as_str().unwrap())
         .collect();
-    assert_eq!(finished, ["templates", "pose", "report"]);
+    assert_eq!(finished, ["templates", "curves2d", "curves", "pose", "report"]);
 
     let job: serde_json::Value = c
         .get(second.url(&format!("/v1/jobs/{id}")))

@@ -148,6 +148,27 @@ struct SavedTemplate {
     curves: Vec<(crate::garment::CurveName, Vec<u32>)>,
 }
 
+impl SavedTemplate {
+    fn of(t: &Template) -> Self {
+        SavedTemplate {
+            vertices: t.mesh.vertices.clone(),
+            faces: t.mesh.faces.clone(),
+            curves: t.curves.clone(),
+        }
+    }
+}
+
+/// The curve stage's output, so a re-run after a crash skips the fit.
+#[derive(Serialize, Deserialize)]
+struct CurvesCheckpoint {
+    garments: Vec<GarmentType>,
+    betas: [f32; 10],
+    preset: Preset,
+    templates: Vec<SavedTemplate>,
+    curves: Vec<Curve3d>,
+    reports: Vec<super::curves::stage::CurveReport>,
+}
+
 /// Positions of one mesh in one frame.
 type Positions = Vec<[f32; 3]>;
 
@@ -241,14 +262,7 @@ pub fn run(
             let ckpt = TemplatesCheckpoint {
                 garments: garments.clone(),
                 betas: capture.body.betas,
-                meshes: out
-                    .iter()
-                    .map(|t| SavedTemplate {
-                        vertices: t.mesh.vertices.clone(),
-                        faces: t.mesh.faces.clone(),
-                        curves: t.curves.clone(),
-                    })
-                    .collect(),
+                meshes: out.iter().map(SavedTemplate::of).collect(),
             };
             if let Ok(bytes) = serde_json::to_vec(&ckpt)
                 && let Err(e) = checkpoints.save("templates", &bytes)
@@ -318,19 +332,58 @@ pub fn run(
                 losses: losses.to_vec(),
             })
         };
-        let fit = fit_curves(
-            &ctx,
-            &templates,
-            &observed,
-            &options.preset.curve_fit(),
-            &report,
-            &|| cancel.is_cancelled(),
-        );
-        if cancel.is_cancelled() {
-            return Err(ReconError::Cancelled);
-        }
+        let restored = checkpoints
+            .load("curves")
+            .and_then(|b| serde_json::from_slice::<CurvesCheckpoint>(&b).ok())
+            .filter(|c| {
+                c.garments == garments && c.betas == capture.body.betas && c.preset == options.preset
+            });
+        let (aligned, curves, reports) = match restored {
+            Some(c) => (
+                garments
+                    .iter()
+                    .zip(c.templates)
+                    .map(|(&g, t)| Template {
+                        garment_type: g,
+                        mesh: crate::geometry::Mesh::new(t.vertices, t.faces),
+                        curves: t.curves,
+                    })
+                    .collect::<Vec<_>>(),
+                c.curves,
+                c.reports,
+            ),
+            None => {
+                let fit = fit_curves(
+                    &ctx,
+                    &templates,
+                    &observed,
+                    &options.preset.curve_fit(),
+                    &report,
+                    &|| cancel.is_cancelled(),
+                );
+                if cancel.is_cancelled() {
+                    return Err(ReconError::Cancelled);
+                }
+                let ckpt = CurvesCheckpoint {
+                    garments: garments.clone(),
+                    betas: capture.body.betas,
+                    preset: options.preset,
+                    templates: fit.templates.iter().map(SavedTemplate::of).collect(),
+                    curves: fit.curves.clone(),
+                    reports: fit.per_curve.clone(),
+                };
+                if let Ok(bytes) = serde_json::to_vec(&ckpt)
+                    && let Err(e) = checkpoints.save("curves", &bytes)
+                {
+                    progress.report(ProgressEvent::Warning {
+                        message: format!("could not save a checkpoint: {e}"),
+                    });
+                }
+                (fit.templates, fit.curves, fit.per_curve)
+            }
+        };
         finish(s, &mut timings);
-        (fit.templates, fit.curves, fit.per_curve)
+        (aligned, curves, reports)
     };
 
     // Stage 4: pose every template in every frame.

@@ -66,7 +66,7 @@ const OUTLIER_FACTOR: f64 = 3.0;
 const CURVE_TO_TARGET_WEIGHT: f64 = 0.2;
 
 /// The losses of one evaluation, for progress reports.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct FitLosses {
     pub projection: f64,
     pub slope: f64,

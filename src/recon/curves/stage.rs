@@ -47,7 +47,7 @@ pub struct CurveFit {
     pub per_curve: Vec<CurveReport>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct CurveReport {
     pub garment: GarmentType,
     pub curve: CurveName,
