@@ -43,14 +43,40 @@ fn curve_stages_run_align_the_templates_and_resume_from_their_checkpoint() {
     assert!(!first.curves.is_empty());
     assert_eq!(first.curve_tracks.len(), first.curves.len());
     assert!(first.report.method.contains("curve"));
-    // Aligned templates keep their topology and curve loops, but moved.
+    // Aligned templates keep their topology and curve loops; each one moved, or the run said why it kept
+    // the template (its masks got worse).
     let shaped = body.shaped(&synth.capture.body.betas).unwrap();
+    let warnings: Vec<String> = progress
+        .0
+        .lock()
+        .unwrap()
+        .iter()
+        .filter_map(|e| {
+            if let ProgressEvent::Warning { message } = e {
+                Some(message.clone())
+            } else {
+                None
+            }
+        })
+        .collect();
+    let mut moved = 0;
     for t in &first.templates {
         t.check().unwrap();
         let plain = recmv::garment::make_template(&body, &shaped, t.garment_type).unwrap();
-        assert_eq!(plain.mesh.faces, t.mesh.faces);
-        assert_ne!(plain.mesh.vertices, t.mesh.vertices);
+        assert!(plain.mesh.faces == t.mesh.faces, "topology changed");
+        if plain.mesh.vertices != t.mesh.vertices {
+            moved += 1;
+        } else {
+            assert!(
+                warnings
+                    .iter()
+                    .any(|w| w.starts_with(t.garment_type.as_str()) && w.contains("keeping the template")),
+                "{} kept its template without saying why",
+                t.garment_type
+            );
+        }
     }
+    assert!(moved > 0, "no garment was aligned");
     assert!(checkpoints.load("curves").is_some());
     let fitted = |p: &CollectProgress| {
         p.0.lock()

@@ -131,6 +131,55 @@ pub struct CurveTrack {
     pub frames: Vec<Vec<[f32; 3]>>,
 }
 
+/// Mean mask IoU per garment over `frames` for a set of canonical garments skinned with the body.
+fn keyframe_mask_iou(
+    capture: &Capture,
+    body: &BodyModel,
+    shaped: &crate::body::ShapedBody,
+    field: &SkinningField,
+    templates: &[Template],
+    frames: &[usize],
+) -> Vec<f64> {
+    let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
+        .iter()
+        .map(|t| t.mesh.vertices.iter().map(|p| field.weights_at(*p)).collect())
+        .collect();
+    let per_frame: Vec<Vec<f64>> = frames
+        .par_iter()
+        .filter_map(|&fi| {
+            let f = capture.frames.get(fi)?;
+            let (_, skin, _) = body.joint_transforms(&shaped.joints, &f.pose, f.trans);
+            let posed: Vec<Vec<[f32; 3]>> = templates
+                .iter()
+                .zip(&weights)
+                .map(|(t, w)| {
+                    t.mesh
+                        .vertices
+                        .iter()
+                        .zip(w)
+                        .map(|(p, w)| skin.apply(w, *p))
+                        .collect()
+                })
+                .collect();
+            let body_vertices: Vec<[f32; 3]> = shaped
+                .vertices
+                .iter()
+                .zip(&body.weights)
+                .map(|(p, w)| skin.apply(w, *p))
+                .collect();
+            let views: Vec<super::report::GarmentView> = templates
+                .iter()
+                .zip(&posed)
+                .map(|(t, p)| (t.garment_type, t.mesh.faces.as_slice(), p.as_slice()))
+                .collect();
+            super::report::frame_ious(capture, fi, &views, &body_vertices, &body.faces)
+        })
+        .collect();
+    (0..templates.len())
+        .map(|g| per_frame.iter().map(|v| v[g]).sum::<f64>() / per_frame.len().max(1) as f64)
+        .collect()
+}
+
 /// `count` frame indices spread evenly over `frames` (all of them when there are fewer).
 pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
     if frames <= count.max(1) {
@@ -363,6 +412,23 @@ pub fn run(
                 );
                 if cancel.is_cancelled() {
                     return Err(ReconError::Cancelled);
+                }
+                let mut fit = fit;
+                // The job's own check: an aligned garment must explain the parsing masks at least as well
+                // as its template did, or the template stays (a wrong 2D curve must not make it worse).
+                let before = keyframe_mask_iou(capture, body, &shaped, &field, &templates, &keyframes);
+                let after = keyframe_mask_iou(capture, body, &shaped, &field, &fit.templates, &keyframes);
+                for (g, (b, a)) in before.iter().zip(&after).enumerate() {
+                    if *a + 0.005 < *b {
+                        progress.report(ProgressEvent::Warning {
+                            message: format!(
+                                "{}: the curve-aligned mesh matched the parsing masks worse (IoU {a:.3} vs {b:.3}); \
+                                 keeping the template",
+                                templates[g].garment_type
+                            ),
+                        });
+                        fit.templates[g] = templates[g].clone();
+                    }
                 }
                 let ckpt = CurvesCheckpoint {
                     garments: garments.clone(),

@@ -85,6 +85,63 @@ impl Report {
     }
 }
 
+/// One garment posed in one frame: its type, faces and world positions.
+pub type GarmentView<'a> = (crate::garment::GarmentType, &'a [[u32; 3]], &'a [[f32; 3]]);
+
+/// Mask IoU of each garment in frame `fi`: garments and body rendered into one z-buffer, each garment's
+/// visible silhouette against its parsing labels. None when the frame cannot be rendered.
+pub fn frame_ious(
+    capture: &Capture,
+    fi: usize,
+    garments: &[GarmentView],
+    body_vertices: &[[f32; 3]],
+    body_faces: &[[u32; 3]],
+) -> Option<Vec<f64>> {
+    let [w, h] = capture.image_size;
+    let project = |p: &[f32; 3]| {
+        let ([u, v], z) = capture.camera.project_with_depth(*p);
+        [u, v, z]
+    };
+    let mut meshes: Vec<ScreenMesh> = garments
+        .iter()
+        .map(|(_, faces, verts)| (verts.iter().map(project).collect(), *faces))
+        .collect();
+    meshes.push((body_vertices.iter().map(project).collect(), body_faces));
+    let raster = rasterize_many(
+        &meshes,
+        w as usize,
+        h as usize,
+        &RasterOptions {
+            parallel: false,
+            ..Default::default()
+        },
+    )
+    .ok()?;
+    let parsing = capture.frames.get(fi)?.parsing.as_raw();
+    Some(
+        garments
+            .iter()
+            .enumerate()
+            .map(|(gi, (g, _, _))| {
+                let labels = capture.scheme.garment_labels(*g);
+                let mut inter = 0usize;
+                let mut union = 0usize;
+                for (i, &m) in raster.mesh.iter().enumerate() {
+                    let rendered = m == gi as u32;
+                    let labelled = labels.contains(&parsing[i]);
+                    inter += (rendered && labelled) as usize;
+                    union += (rendered || labelled) as usize;
+                }
+                if union == 0 {
+                    1.0
+                } else {
+                    inter as f64 / union as f64
+                }
+            })
+            .collect(),
+    )
+}
+
 /// Renders body and garments into one z-buffer per evaluated frame and compares each garment's visible
 /// silhouette with its parsing labels. Returns per garment the (frame, IoU) list.
 pub fn mask_iou_per_frame(
@@ -95,62 +152,19 @@ pub fn mask_iou_per_frame(
     stride: usize,
     cancel: &CancelToken,
 ) -> Result<Vec<Vec<(usize, f64)>>, ReconError> {
-    let [w, h] = capture.image_size;
-    let (w, h) = (w as usize, h as usize);
     let frames: Vec<usize> = (0..capture.frames.len()).step_by(stride.max(1)).collect();
-    let labels: Vec<Vec<u8>> = sequence
-        .garments
-        .iter()
-        .map(|g| capture.scheme.garment_labels(g.garment_type))
-        .collect();
     let per_frame: Vec<Option<Vec<f64>>> = frames
         .par_iter()
         .map(|&fi| {
             if cancel.is_cancelled() {
                 return None;
             }
-            let project = |p: &[f32; 3]| {
-                let ([u, v], z) = capture.camera.project_with_depth(*p);
-                [u, v, z]
-            };
-            let mut meshes: Vec<ScreenMesh> = sequence
+            let garments: Vec<GarmentView> = sequence
                 .garments
                 .iter()
-                .map(|g| (g.frames[fi].iter().map(project).collect(), g.faces.as_slice()))
+                .map(|g| (g.garment_type, g.faces.as_slice(), g.frames[fi].as_slice()))
                 .collect();
-            meshes.push((body_frames[fi].iter().map(project).collect(), body_faces));
-            let raster = rasterize_many(
-                &meshes,
-                w,
-                h,
-                &RasterOptions {
-                    parallel: false,
-                    ..Default::default()
-                },
-            )
-            .ok()?;
-            let parsing = &capture.frames[fi].parsing;
-            Some(
-                labels
-                    .iter()
-                    .enumerate()
-                    .map(|(gi, labels)| {
-                        let mut inter = 0usize;
-                        let mut union = 0usize;
-                        for (i, &m) in raster.mesh.iter().enumerate() {
-                            let rendered = m == gi as u32;
-                            let labelled = labels.contains(&parsing.as_raw()[i]);
-                            inter += (rendered && labelled) as usize;
-                            union += (rendered || labelled) as usize;
-                        }
-                        if union == 0 {
-                            1.0
-                        } else {
-                            inter as f64 / union as f64
-                        }
-                    })
-                    .collect(),
-            )
+            frame_ious(capture, fi, &garments, &body_frames[fi], body_faces)
         })
         .collect();
     if cancel.is_cancelled() {
