@@ -12,37 +12,16 @@ use recmv::metrics::{
 /// A closed UV sphere of `seg * (rings - 1) + 2` vertices; `bump` adds a wave of that amplitude (metres)
 /// so the two surfaces are not simply concentric.
 fn sphere(r: f64, seg: usize, rings: usize, bump: f64) -> Mesh {
-    let point = |th: f64, ph: f64| {
-        let rr = r + bump * (3.0 * ph).sin() * (4.0 * th).cos();
-        [
-            rr * th.sin() * ph.cos(),
-            -rr * th.cos(),
-            2.5 + rr * th.sin() * ph.sin(),
-        ]
-        .map(|c| c as f32)
-    };
-    let mut v = vec![point(0.0, 0.0)];
-    for j in 1..rings {
-        let th = std::f64::consts::PI * j as f64 / rings as f64;
-        for i in 0..seg {
-            v.push(point(th, std::f64::consts::TAU * i as f64 / seg as f64));
-        }
+    let center = [0.0, 0.0, 2.5];
+    let mut m = recmv::geometry::shapes::uv_sphere(r, center, seg, rings);
+    for p in &mut m.vertices {
+        let d = [0, 1, 2].map(|k| p[k] as f64 - center[k]);
+        let th = (-d[1] / r).clamp(-1.0, 1.0).acos();
+        let ph = d[2].atan2(d[0]);
+        let scale = (r + bump * (3.0 * ph).sin() * (4.0 * th).cos()) / r;
+        *p = [0, 1, 2].map(|k| (center[k] + d[k] * scale) as f32);
     }
-    v.push(point(std::f64::consts::PI, 0.0));
-    let top = (v.len() - 1) as u32;
-    let at = |j: usize, i: usize| (1 + (j - 1) * seg + i % seg) as u32;
-    let mut f = Vec::new();
-    for i in 0..seg {
-        f.push([0, at(1, i + 1), at(1, i)]);
-        f.push([top, at(rings - 1, i), at(rings - 1, i + 1)]);
-    }
-    for j in 1..rings - 1 {
-        for i in 0..seg {
-            f.push([at(j, i), at(j, i + 1), at(j + 1, i + 1)]);
-            f.push([at(j, i), at(j + 1, i + 1), at(j + 1, i)]);
-        }
-    }
-    Mesh::new(v, f)
+    m
 }
 
 /// Median wall time in ms of `f` over `runs` runs after two warm-up runs.

@@ -5,6 +5,7 @@ pub mod clip;
 pub mod laplacian;
 pub mod mesh;
 pub mod nearest;
+pub mod shapes;
 
 pub use mesh::{Mesh, MeshError};
 pub use nearest::PointGrid;
