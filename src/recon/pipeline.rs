@@ -131,6 +131,26 @@ pub struct CurveTrack {
     pub frames: Vec<Vec<[f32; 3]>>,
 }
 
+/// Garments (with their skinning weights) and the body skinned to one frame's SMPL parameters.
+fn pose_frame(
+    body: &BodyModel,
+    shaped: &crate::body::ShapedBody,
+    templates: &[Template],
+    weights: &[Vec<[f32; NUM_JOINTS]>],
+    frame: &crate::capture::Frame,
+) -> (Vec<Positions>, Positions) {
+    let (_, skin, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
+    let skinned = |points: &[[f32; 3]], w: &[[f32; NUM_JOINTS]]| -> Positions {
+        points.iter().zip(w).map(|(p, w)| skin.apply(w, *p)).collect()
+    };
+    let garments = templates
+        .iter()
+        .zip(weights)
+        .map(|(t, w)| skinned(&t.mesh.vertices, w))
+        .collect();
+    (garments, skinned(&shaped.vertices, &body.weights))
+}
+
 /// Mean mask IoU per garment over `frames` for a set of canonical garments skinned with the body.
 fn keyframe_mask_iou(
     capture: &Capture,
@@ -148,25 +168,7 @@ fn keyframe_mask_iou(
         .par_iter()
         .filter_map(|&fi| {
             let f = capture.frames.get(fi)?;
-            let (_, skin, _) = body.joint_transforms(&shaped.joints, &f.pose, f.trans);
-            let posed: Vec<Vec<[f32; 3]>> = templates
-                .iter()
-                .zip(&weights)
-                .map(|(t, w)| {
-                    t.mesh
-                        .vertices
-                        .iter()
-                        .zip(w)
-                        .map(|(p, w)| skin.apply(w, *p))
-                        .collect()
-                })
-                .collect();
-            let body_vertices: Vec<[f32; 3]> = shaped
-                .vertices
-                .iter()
-                .zip(&body.weights)
-                .map(|(p, w)| skin.apply(w, *p))
-                .collect();
+            let (posed, body_vertices) = pose_frame(body, shaped, templates, &weights, f);
             let views: Vec<super::report::GarmentView> = templates
                 .iter()
                 .zip(&posed)
@@ -469,28 +471,7 @@ pub fn run(
         let end = (start + chunk).min(frames);
         let posed: Vec<(Vec<Positions>, Positions)> = capture.frames[start..end]
             .par_iter()
-            .map(|f| {
-                let (_, skin, _) = body.joint_transforms(&shaped.joints, &f.pose, f.trans);
-                let garments = templates
-                    .iter()
-                    .zip(&weights)
-                    .map(|(t, w)| {
-                        t.mesh
-                            .vertices
-                            .iter()
-                            .zip(w)
-                            .map(|(p, w)| skin.apply(w, *p))
-                            .collect()
-                    })
-                    .collect();
-                let body_vertices = shaped
-                    .vertices
-                    .iter()
-                    .zip(&body.weights)
-                    .map(|(p, w)| skin.apply(w, *p))
-                    .collect();
-                (garments, body_vertices)
-            })
+            .map(|f| pose_frame(body, &shaped, &templates, &weights, f))
             .collect();
         for (g, b) in posed {
             per_frame.push(g);
