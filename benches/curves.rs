@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use recmv::body::{BodyModel, SkinningField, skinning};
 use recmv::garment::{GarmentType, make_template};
 use recmv::recon::curves::stage::{CurveContext, FrameCurves, fit_curves};
-use recmv::recon::curves2d::{ExtractOptions, frame_curves, project_joints};
+use recmv::recon::curves2d::{ExtractOptions, frame_curves, project_joints, template_prior};
 use recmv::recon::{Preset, keyframe_indices};
 use recmv::synth::{Motion, SynthOptions, generate};
 
@@ -37,7 +37,8 @@ fn main() {
                 .par_iter()
                 .map(|&i| {
                     let joints = project_joints(&body, &shaped, &cap.camera, &cap.frames[i]);
-                    let mut fc = frame_curves(&cap.frames[i], cap.scheme, &garments, &joints, &ExtractOptions::default());
+                    let prior = template_prior(&templates, &field, &body, &shaped, &cap.camera, &cap.frames[i]);
+                    let mut fc = frame_curves(&cap.frames[i], cap.scheme, &garments, &joints, &prior, &ExtractOptions::default());
                     fc.frame = i;
                     fc
                 })

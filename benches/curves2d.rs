@@ -3,14 +3,15 @@
 
 // Tolerances: 3 px at noise 0 (half a pixel of label quantization, the truth's straight chords between
 // boundary vertices, and the rasterizer's coverage rule at thin parts), 4 px at noise 1, whose parsing
-// boundaries wander by 1-2 px per region on top of that. Extraction runs on one thread.
+// boundaries wander by 1-2 px per region on top of that. Extraction runs on one thread, guided by the
+// projected templates as in the pipeline; the time per frame includes posing and projecting them.
 
 use std::time::Instant;
 
 use recmv::body::BodyModel;
 use recmv::garment::GarmentType;
 use recmv::recon::curves2d::{
-    CurveScore, ExtractOptions, evaluate, extract_frame, project_joints, truth_curves,
+    CurveScore, ExtractOptions, TemplateGuide, evaluate, extract_frame, project_joints, truth_curves,
 };
 use recmv::synth::{Motion, SynthOptions, generate};
 
@@ -50,12 +51,14 @@ fn main() {
                 .expect("generate");
                 let capture = &synth.capture;
                 let shaped = body.shaped(&capture.body.betas).expect("betas");
+                let guide = TemplateGuide::new(&body, &shaped, garments).expect("templates");
                 let mut scores = Vec::with_capacity(FRAMES);
                 let mut ms = 0.0;
                 for (frame, truth) in capture.frames.iter().zip(&synth.frames) {
                     let joints = project_joints(&body, &shaped, &capture.camera, frame);
                     let t = Instant::now();
-                    let extracted = extract_frame(frame, capture.scheme, garments, &joints, &options);
+                    let prior = guide.prior(&body, &shaped, &capture.camera, frame);
+                    let extracted = extract_frame(frame, capture.scheme, garments, &joints, &prior, &options);
                     ms += t.elapsed().as_secs_f64() * 1e3;
                     scores.push(evaluate(
                         &extracted,

@@ -92,6 +92,7 @@ fn a_box_of_upper_clothes_over_pants_gives_the_exact_hem_and_neckline() {
         LabelScheme::Atr,
         &OUTFIT,
         &joints(),
+        &[],
         &ExtractOptions::default(),
     );
     assert_eq!(out.frame, 7);
@@ -171,6 +172,7 @@ fn sleeve_ends_are_cuffs_on_their_own_side() {
         LabelScheme::Atr,
         &OUTFIT,
         &joints(),
+        &[],
         &ExtractOptions::default(),
     );
     let left = points(out.get(CurveName::LeftCuff).unwrap());
@@ -228,6 +230,7 @@ fn labelme_endpoint_pairs_snap_to_the_garment_contour() {
             LabelScheme::Atr,
             &OUTFIT,
             &joints(),
+            &[],
             &ExtractOptions::default()
         ),
         out
@@ -250,9 +253,16 @@ fn empty_and_odd_maps_give_empty_curves() {
     for m in cases {
         let f = frame(m, Vec::new());
         for j in [joints(), [[f32::NAN; 2]; 24], [[0.0; 2]; 24]] {
-            let out = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &j, &opts);
+            let out = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &j, &[], &opts);
             assert!(empty(&out), "{out:?}");
-            assert!(empty(&extract_frame(&f, LabelScheme::Lip, &OUTFIT, &j, &opts)));
+            assert!(empty(&extract_frame(
+                &f,
+                LabelScheme::Lip,
+                &OUTFIT,
+                &j,
+                &[],
+                &opts
+            )));
         }
     }
     // Random labels of every value, unknown joints, no outfit: no panic.
@@ -263,16 +273,17 @@ fn empty_and_odd_maps_give_empty_curves() {
         *p = Luma([(state >> 16) as u8]);
     }
     let f = frame(m, Vec::new());
-    let _ = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &[[f32::NAN; 2]; 24], &opts);
+    let _ = extract_frame(&f, LabelScheme::Atr, &OUTFIT, &[[f32::NAN; 2]; 24], &[], &opts);
     let _ = extract_frame(
         &f,
         LabelScheme::Lip,
         &[GarmentType::Coat, GarmentType::Skirt],
         &joints(),
+        &[],
         &opts,
     );
     assert!(
-        extract_frame(&f, LabelScheme::Atr, &[], &joints(), &opts)
+        extract_frame(&f, LabelScheme::Atr, &[], &joints(), &[], &opts)
             .curves
             .is_empty()
     );

@@ -1,10 +1,11 @@
 //! 2D curve extraction against the true visible curves of small synthetic captures: every visible
-//! curve is found, hems and pant hems are accurate, and cuffs keep their sides when the subject turns.
+//! curve is found, hems and pant hems are accurate, the template prior finds the silhouette stretches
+//! of necklines and cuffs, and cuffs keep their sides when the subject turns.
 
 use recmv::body::BodyModel;
 use recmv::garment::{CurveName, GarmentType};
 use recmv::recon::curves2d::{
-    CurveScore, ExtractOptions, evaluate, extract_frame, project_joints, truth_curves,
+    CurveScore, ExtractOptions, TemplateGuide, evaluate, extract_frame, project_joints, truth_curves,
 };
 use recmv::synth::{Motion, Synth, SynthOptions, generate};
 
@@ -29,20 +30,55 @@ fn capture(garments: &[GarmentType], motion: Motion, frames: usize) -> (BodyMode
     (body, s)
 }
 
-/// Per-frame scores of every frame of a capture.
-fn scores(body: &BodyModel, s: &Synth) -> Vec<CurveScore> {
+/// Per-frame scores of every frame of a capture, extracted as the pipeline does (guided by the
+/// projected templates) or from labels and joints alone.
+fn scores_with(body: &BodyModel, s: &Synth, guided: bool) -> Vec<CurveScore> {
     let garments = &s.options.garments;
     let shaped = body.shaped(&s.capture.body.betas).unwrap();
+    let guide = TemplateGuide::new(body, &shaped, garments).unwrap();
     s.capture
         .frames
         .iter()
         .zip(&s.frames)
         .map(|(f, t)| {
             let joints = project_joints(body, &shaped, &s.capture.camera, f);
-            let ex = extract_frame(f, s.capture.scheme, garments, &joints, &ExtractOptions::default());
+            let options = ExtractOptions::default();
+            let prior = if guided {
+                guide.prior(body, &shaped, &s.capture.camera, f)
+            } else {
+                Vec::new()
+            };
+            let ex = extract_frame(f, s.capture.scheme, garments, &joints, &prior, &options);
             evaluate(&ex, &truth_curves(&t.curves2d, garments), TOLERANCE)
         })
         .collect()
+}
+
+fn scores(body: &BodyModel, s: &Synth) -> Vec<CurveScore> {
+    scores_with(body, s, true)
+}
+
+#[test]
+fn the_template_prior_finds_necklines_and_cuffs_along_the_silhouette() {
+    let outfit = [GarmentType::LongSleeveUpper, GarmentType::LongPants];
+    let (body, s) = capture(&outfit, Motion::Rotate, 6);
+    let guided = CurveScore::combine(&scores_with(&body, &s, true));
+    let bare = CurveScore::combine(&scores_with(&body, &s, false));
+    let neck = |sc: &CurveScore| *sc.curve(CurveName::Neck).unwrap();
+    let (g, b) = (neck(&guided), neck(&bare));
+    eprintln!(
+        "neck recall {:.3} -> {:.3}, precision {:.3} -> {:.3}",
+        b.recall(),
+        g.recall(),
+        b.precision(),
+        g.precision()
+    );
+    assert!(g.recall() >= b.recall() + 0.1, "{b:?} -> {g:?}");
+    assert!(g.precision() >= 0.85, "{g:?}");
+    // Hems are left to their rules.
+    for name in [CurveName::UpperBottom, CurveName::BottomCurve] {
+        assert_eq!(guided.curve(name), bare.curve(name), "{name}");
+    }
 }
 
 #[test]
@@ -80,8 +116,8 @@ fn every_visible_curve_is_found_and_hems_are_accurate() {
         assert!(c.mean_distance_px() <= 1.0, "{name}: {}", c.mean_distance_px());
         assert!(c.recall() >= 0.9 && c.precision() >= 0.9, "{name}: {c:?}");
     }
-    // The neckline's and cuffs' truth includes their back halves seen over the garment's own inside or
-    // along its silhouette, which no label boundary shows; a cuff is a few pixels at this size.
+    // The neckline's and cuffs' truth includes their back halves seen over the garment's own inside,
+    // which no label boundary shows; a cuff is a few pixels at this size.
     for name in [CurveName::Neck, CurveName::LeftCuff, CurveName::RightCuff] {
         let c = all.curve(name).unwrap();
         eprintln!(
@@ -126,11 +162,16 @@ fn cuffs_keep_their_sides_when_the_subject_faces_away() {
     let shaped = body.shaped(&s.capture.body.betas).unwrap();
     let frame = &s.capture.frames[3];
     let joints = project_joints(&body, &shaped, &s.capture.camera, frame);
+    let prior =
+        TemplateGuide::new(&body, &shaped, garments)
+            .unwrap()
+            .prior(&body, &shaped, &s.capture.camera, frame);
     let ex = extract_frame(
         frame,
         s.capture.scheme,
         garments,
         &joints,
+        &prior,
         &ExtractOptions::default(),
     );
     let truth = truth_curves(&s.frames[3].curves2d, garments);

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use super::curves::Curve3d;
 use super::curves::fit::FitOptions;
 use super::curves::stage::{CurveContext, FrameCurves, fit_curves, pose_curve};
-use super::curves2d::{ExtractOptions, frame_curves, project_joints};
+use super::curves2d::{ExtractOptions, frame_curves, project_joints, template_prior};
 use super::progress::{CancelToken, CheckpointStore, ProgressEvent, ProgressSink};
 use super::report::{Report, StageTiming, mask_iou_per_frame};
 use crate::body::{BodyModel, NUM_JOINTS, SkinningField, skinning};
@@ -335,11 +335,13 @@ pub fn run(
         .map(|&i| {
             let frame = &capture.frames[i];
             let joints = project_joints(body, &shaped, &capture.camera, frame);
+            let prior = template_prior(&templates, &field, body, &shaped, &capture.camera, frame);
             let mut fc = frame_curves(
                 frame,
                 capture.scheme,
                 &garments,
                 &joints,
+                &prior,
                 &ExtractOptions::default(),
             );
             fc.frame = i;

@@ -10,6 +10,7 @@ mod chain;
 mod clean;
 mod eval;
 mod labelme;
+mod prior;
 mod rules;
 mod skeleton;
 
@@ -21,6 +22,7 @@ use crate::recon::curves::stage::FrameCurves;
 
 pub use eval::{CurveRuns, CurveScore, CurveStats, evaluate, truth_curves};
 pub use labelme::{from_curve_labels, snap_pair};
+pub use prior::{PriorCurve, TemplateGuide, template_prior};
 
 /// Knobs of the extraction; the defaults are what the synthetic benchmark was measured with.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,6 +49,9 @@ pub struct ExtractOptions {
     pub max_pair_points: usize,
     /// Endpoint pairs farther than this from the garment contour are kept as given (REC-MV: 1000 px²).
     pub snap_max_px: f32,
+    /// A silhouette crack within this share of the torso's length of a garment's projected template
+    /// curve continues that curve (the template's outline is a few centimetres off the garment's).
+    pub prior_reach_ratio: f32,
 }
 
 impl Default for ExtractOptions {
@@ -61,6 +66,7 @@ impl Default for ExtractOptions {
             side_tie_ratio: 0.08,
             max_pair_points: 8,
             snap_max_px: 1000f32.sqrt(),
+            prior_reach_ratio: 0.07,
         }
     }
 }
@@ -78,25 +84,29 @@ pub fn outfit_curves(outfit: &[GarmentType]) -> Vec<CurveName> {
 }
 
 /// The visible feature-curve pieces of one frame: REC-MV labels when the frame has them, otherwise
-/// the automatic extraction from the parsing map.
+/// the automatic extraction from the parsing map guided by the projected template curves `prior`.
 pub fn frame_curves(
     frame: &Frame,
     scheme: LabelScheme,
     outfit: &[GarmentType],
     joints_2d: &[[f32; 2]; NUM_JOINTS],
+    prior: &[PriorCurve],
     options: &ExtractOptions,
 ) -> FrameCurves {
     from_curve_labels(frame, scheme, outfit, options)
-        .unwrap_or_else(|| extract_frame(frame, scheme, outfit, joints_2d, options))
+        .unwrap_or_else(|| extract_frame(frame, scheme, outfit, joints_2d, prior, options))
 }
 
-/// Extracts every garment's visible curve pieces from the frame's parsing map. Empty, tiny or
-/// unlabelled maps give empty curves.
+/// Extracts every garment's visible curve pieces from the frame's parsing map, named with the projected
+/// joints; the garments' projected template curves `prior` (may be empty) name the stretches of
+/// silhouette that continue a curve (a neckline wider than the neck, a cuff seen edge-on). Empty, tiny
+/// or unlabelled maps give empty curves.
 pub fn extract_frame(
     frame: &Frame,
     scheme: LabelScheme,
     outfit: &[GarmentType],
     joints_2d: &[[f32; 2]; NUM_JOINTS],
+    prior: &[PriorCurve],
     options: &ExtractOptions,
 ) -> FrameCurves {
     let names = outfit_curves(outfit);
@@ -111,7 +121,18 @@ pub fn extract_frame(
     let mut labels = frame.parsing.as_raw().clone();
     clean::remove_specks(&mut labels, w, h, options.min_component_px);
     let skeleton = skeleton::Skeleton::new(joints_2d);
-    let edges = rules::boundary_edges(&labels, w, h, scheme, outfit, &skeleton, options);
+    let edges = rules::boundary_edges(
+        &rules::LabelMap {
+            labels: &labels,
+            w,
+            h,
+        },
+        scheme,
+        outfit,
+        &skeleton,
+        prior,
+        options,
+    );
     for (name, lines) in &mut curves {
         let mine: Vec<&rules::Edge> = edges.iter().filter(|e| e.curve == *name).collect();
         *lines = chain::polylines(&mine, options);

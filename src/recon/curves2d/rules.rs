@@ -16,9 +16,13 @@
 //   along the limb (cuffs, pant hems), within the stricter angle. Such pieces count only when they
 //   continue a piece against another label, except a skirt's or dress's hem, which may hang free of
 //   the legs; this is what keeps a crotch or a sleeve's underside from reading as a hem.
+// - Against the background or skin where no rule above names it: the garment's nearest projected
+//   template curve within reach (prior.rs, registered to the pieces the rules named), a background
+//   piece again only as a continuation of a piece against another label.
 // Boundaries against a bag, scarf or belt, and a bottom against arms (hands in front), are occlusions.
 
 use super::ExtractOptions;
+use super::prior::PriorCurve;
 use super::skeleton::{Limb, Nearest, Skeleton, dot};
 use crate::capture::{BodyPart, LabelScheme};
 use crate::garment::{CurveName, GarmentType};
@@ -92,6 +96,15 @@ fn cuff_place(g: GarmentType, near: &Nearest) -> bool {
 /// half-width and front drop are well under a third of it.
 const NECK_REACH: f32 = 0.4;
 
+/// A silhouette crack named by a sleeve's or trouser leg's template rim faces within this angle
+/// (degrees) of the limb's direction: anything but the tube's sides.
+const PRIOR_TUBE_END_DEG: f32 = 75.0;
+
+/// The prior registers to the named cracks within this many reaches of it, and moves by at most
+/// `PRIOR_SHIFT_LIMIT` reaches.
+const PRIOR_REGISTER_REACH: f32 = 3.0;
+const PRIOR_SHIFT_LIMIT: f32 = 3.0;
+
 /// Share of the upper arm an armhole reaches from the shoulder joint (the armpit's side included).
 const ARMHOLE_REACH: f32 = 0.3;
 
@@ -111,6 +124,10 @@ struct Context<'a> {
     cos_other: f32,
     cos_background: f32,
     has_upper: bool,
+    prior: Vec<PriorCurve>,
+    /// How far from a projected template curve a silhouette crack may be and still be that curve, px.
+    prior_reach: f32,
+    cos_prior_tube: f32,
 }
 
 impl Context<'_> {
@@ -249,6 +266,40 @@ fn classify(
     }
 }
 
+/// The garment's projected template curve nearest a background or skin crack, within reach. Hems and
+/// waists are left to their rules: facing down the body says more than a template whose length is
+/// not the garment's. The end of a sleeve or trouser leg must
+/// not face back up the limb, or the tube's sides near a template rim that sits too high would join it.
+fn from_prior(
+    ctx: &Context<'_>,
+    g: GarmentType,
+    mid: [f32; 2],
+    normal: &dyn Fn() -> [f32; 2],
+) -> Option<CurveName> {
+    let curve = ctx
+        .prior
+        .iter()
+        .filter(|c| c.garment == g && !matches!(c.curve, CurveName::UpperBottom | CurveName::BottomCurve))
+        .map(|c| (c.curve, c.distance_within(mid, ctx.prior_reach)))
+        .filter(|&(_, d)| d <= ctx.prior_reach)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(c, _)| c)?;
+    let limb = match curve {
+        CurveName::LeftCuff if sleeved(g) => Some(Limb::LeftArm),
+        CurveName::RightCuff if sleeved(g) => Some(Limb::RightArm),
+        CurveName::LeftPant => Some(Limb::LeftLeg),
+        CurveName::RightPant => Some(Limb::RightLeg),
+        _ => None,
+    };
+    match limb {
+        Some(limb) => {
+            let along = ctx.skeleton.nearest(limb, mid).direction;
+            (dot(normal(), along) >= ctx.cos_prior_tube).then_some(curve)
+        }
+        None => Some(curve),
+    }
+}
+
 /// Skin (head and arm labels) 4-connected to the head: where the neckline is. The armhole's skin and a
 /// sleeve's arm are cut off from it by the garment, which is how a neckline is told from an armhole
 /// where the two overlap in the image (a side view) and the joints cannot. The head is the skin around
@@ -319,16 +370,23 @@ fn head_skin(labels: &[u8], w: usize, h: usize, kind: &[Kind; 256], skeleton: &S
     head
 }
 
+/// A label map, row-major, `w` by `h`.
+pub(crate) struct LabelMap<'a> {
+    pub labels: &'a [u8],
+    pub w: usize,
+    pub h: usize,
+}
+
 /// Every named boundary crack of the outfit's garments in a cleaned label map.
 pub(crate) fn boundary_edges(
-    labels: &[u8],
-    w: usize,
-    h: usize,
+    map: &LabelMap<'_>,
     scheme: LabelScheme,
     outfit: &[GarmentType],
     skeleton: &Skeleton,
+    prior: &[PriorCurve],
     options: &ExtractOptions,
 ) -> Vec<Edge> {
+    let (labels, w, h) = (map.labels, map.w, map.h);
     // Per label: the outfit garment that owns it (the first listed), and its kind to the others.
     let mut owner: [Option<GarmentType>; 256] = [None; 256];
     let mut kind = [Kind::Ignore; 256];
@@ -347,7 +405,7 @@ pub(crate) fn boundary_edges(
         inside.push(set);
     }
     let garment_index = |g: GarmentType| outfit.iter().position(|&o| o == g).unwrap_or(0);
-    let ctx = Context {
+    let mut ctx = Context {
         labels,
         w,
         h,
@@ -356,10 +414,15 @@ pub(crate) fn boundary_edges(
         cos_other: options.max_angle_deg.to_radians().cos(),
         cos_background: options.max_background_angle_deg.to_radians().cos(),
         has_upper: outfit.iter().any(|g| !g.is_bottom()),
+        prior: Vec::new(),
+        prior_reach: options.prior_reach_ratio * skeleton.torso_px,
+        cos_prior_tube: PRIOR_TUBE_END_DEG.to_radians().cos(),
     };
     let corner = |x: usize, y: usize| (y * (w + 1) + x) as u32;
     let head = head_skin(labels, w, h, &kind, skeleton);
     let mut edges = Vec::new();
+    // Silhouette cracks no rule names wait for the prior, registered to the named cracks first.
+    let mut pending: Vec<(GarmentType, [u32; 2], [f32; 2], bool)> = Vec::new();
     let mut consider = |a: (usize, usize), b: (usize, usize), corners: [u32; 2], mid: [f32; 2]| {
         let (la, lb) = (labels[a.1 * w + a.0], labels[b.1 * w + b.0]);
         for (own, there, far) in [(la, lb, b), (lb, la, a)] {
@@ -377,7 +440,14 @@ pub(crate) fn boundary_edges(
                 None => kind[there as usize],
             };
             let on_head = head[far.1 * w + far.0];
-            if let Some((curve, background)) = classify(&ctx, g, other, on_head, mid, &normal) {
+            let named = classify(&ctx, g, other, on_head, mid, &normal);
+            if named.is_none()
+                && !prior.is_empty()
+                && matches!(other, Kind::Background | Kind::Head | Kind::Arm)
+            {
+                pending.push((g, corners, mid, other == Kind::Background));
+            }
+            if let Some((curve, background)) = named {
                 let free = background
                     && curve == CurveName::BottomCurve
                     && matches!(g, GarmentType::Skirt | GarmentType::Dress);
@@ -412,6 +482,30 @@ pub(crate) fn boundary_edges(
                     [x as f32, y as f32 + 0.5],
                 );
             }
+        }
+    }
+    let reach = ctx.prior_reach;
+    ctx.prior = prior
+        .iter()
+        .map(|c| {
+            let observed: Vec<[f32; 2]> = edges
+                .iter()
+                .filter(|e| e.curve == c.curve && !e.background)
+                .map(|e| e.mid)
+                .collect();
+            c.registered(&observed, PRIOR_REGISTER_REACH * reach, PRIOR_SHIFT_LIMIT * reach)
+        })
+        .collect();
+    for (g, corners, mid, background) in pending {
+        let set = &inside[garment_index(g)];
+        if let Some(curve) = from_prior(&ctx, g, mid, &|| ctx.normal(mid, set)) {
+            edges.push(Edge {
+                curve,
+                background,
+                free: false,
+                corners,
+                mid,
+            });
         }
     }
     edges

@@ -1,0 +1,250 @@
+//! Where each feature curve should appear in a frame: the garment templates' curve loops posed by the
+//! skinning field and projected. It names the garment-against-background cracks no label rule can.
+
+// A neckline wider than the neck, a cuff or armhole seen edge-on, a hem at the side of the body: each
+// is a stretch of the garment's silhouette, and only the garment's shape says which stretch. The
+// templates carry that shape; the parsing map still says exactly where the boundary runs.
+
+use super::skeleton::segment_distance;
+use crate::body::skinning;
+use crate::body::{BodyModel, ShapedBody, SkinningField};
+use crate::camera::Camera;
+use crate::capture::Frame;
+use crate::garment::{CurveName, GarmentType, Template, TemplateError, make_template};
+
+/// One template curve loop in a frame's pixels, closed (its last point joins its first).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PriorCurve {
+    pub garment: GarmentType,
+    pub curve: CurveName,
+    pub points: Vec<[f32; 2]>,
+    /// Bounding box of the points, for a quick reject: min x, min y, max x, max y.
+    bounds: [f32; 4],
+}
+
+impl PriorCurve {
+    /// A loop from its projected points; points behind the camera are to be left out by the caller.
+    pub fn new(garment: GarmentType, curve: CurveName, points: Vec<[f32; 2]>) -> Self {
+        let mut bounds = [f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY];
+        for p in &points {
+            bounds = [
+                bounds[0].min(p[0]),
+                bounds[1].min(p[1]),
+                bounds[2].max(p[0]),
+                bounds[3].max(p[1]),
+            ];
+        }
+        Self {
+            garment,
+            curve,
+            points,
+            bounds,
+        }
+    }
+
+    /// The nearest point of the closed loop to p, and its distance.
+    pub fn closest(&self, p: [f32; 2]) -> Option<([f32; 2], f32)> {
+        let n = self.points.len();
+        (0..n)
+            .map(|i| closest_on_segment(p, self.points[i], self.points[(i + 1) % n]))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// The loop translated by `d` pixels.
+    pub fn shifted(&self, d: [f32; 2]) -> Self {
+        let b = self.bounds;
+        Self {
+            garment: self.garment,
+            curve: self.curve,
+            points: self.points.iter().map(|p| [p[0] + d[0], p[1] + d[1]]).collect(),
+            bounds: [b[0] + d[0], b[1] + d[1], b[2] + d[0], b[3] + d[1]],
+        }
+    }
+
+    /// The translation that brings this loop onto `observed` points of the same curve (a few rounds of
+    /// translation-only ICP, each over the points within `reach` of the moved loop), bounded by `limit`.
+    /// The template's rims sit a few centimetres off the garment's; the rims' label boundaries, where a
+    /// frame shows them, say by how much. (Fitting a scale as well grew necklines onto the shoulders:
+    /// the pieces a frame shows are short arcs that fix a size badly.)
+    pub fn registered(&self, observed: &[[f32; 2]], reach: f32, limit: f32) -> Self {
+        let mut shift = [0.0f32; 2];
+        for _ in 0..ICP_ROUNDS {
+            let moved = self.shifted(shift);
+            let (mut sum, mut n) = ([0.0f32; 2], 0usize);
+            for &p in observed {
+                if let Some((q, d)) = moved.closest(p)
+                    && d <= reach
+                {
+                    sum = [sum[0] + p[0] - q[0], sum[1] + p[1] - q[1]];
+                    n += 1;
+                }
+            }
+            if n < ICP_MIN_POINTS {
+                break;
+            }
+            let step = [sum[0] / n as f32, sum[1] / n as f32];
+            shift = [shift[0] + step[0], shift[1] + step[1]];
+            let len = (shift[0] * shift[0] + shift[1] * shift[1]).sqrt();
+            if len > limit {
+                shift = [shift[0] * limit / len, shift[1] * limit / len];
+            }
+            if step[0].abs() + step[1].abs() < 0.05 {
+                break;
+            }
+        }
+        self.shifted(shift)
+    }
+
+    /// Distance from p to the closed loop, or infinity when p is farther than `reach` from its box.
+    pub fn distance_within(&self, p: [f32; 2], reach: f32) -> f32 {
+        let b = self.bounds;
+        if self.points.is_empty()
+            || p[0] < b[0] - reach
+            || p[1] < b[1] - reach
+            || p[0] > b[2] + reach
+            || p[1] > b[3] + reach
+        {
+            return f32::INFINITY;
+        }
+        let n = self.points.len();
+        (0..n)
+            .map(|i| segment_distance(p, self.points[i], self.points[(i + 1) % n]))
+            .fold(f32::INFINITY, f32::min)
+    }
+}
+
+/// Rounds of the prior's registration to the frame's label boundaries.
+const ICP_ROUNDS: usize = 6;
+/// Fewer boundary points than this leave the prior where the template put it.
+const ICP_MIN_POINTS: usize = 6;
+
+fn closest_on_segment(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> ([f32; 2], f32) {
+    let ab = [b[0] - a[0], b[1] - a[1]];
+    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let t = if len2 > 1e-12 {
+        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
+    (q, ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+}
+
+/// The templates' curve loops in one frame: skinned with the frame's pose through `field`, projected
+/// by `camera`. A loop with any point behind the camera is left out (it would fold across the image).
+pub fn template_prior(
+    templates: &[Template],
+    field: &SkinningField,
+    body: &BodyModel,
+    shaped: &ShapedBody,
+    camera: &Camera,
+    frame: &Frame,
+) -> Vec<PriorCurve> {
+    let (_, skinning, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
+    let mut out = Vec::new();
+    for t in templates {
+        for (name, lp) in &t.curves {
+            let pts: Option<Vec<[f32; 2]>> = lp
+                .iter()
+                .filter_map(|&v| t.mesh.vertices.get(v as usize))
+                .map(|&p| {
+                    let (uv, z) = camera.project_with_depth(skinning.apply(&field.weights_at(p), p));
+                    (z > 0.0 && uv[0].is_finite() && uv[1].is_finite()).then_some(uv)
+                })
+                .collect();
+            if let Some(pts) = pts.filter(|p| p.len() >= 3) {
+                out.push(PriorCurve::new(t.garment_type, *name, pts));
+            }
+        }
+    }
+    out
+}
+
+/// What a prior needs when no pipeline has made it: the outfit's templates on the subject and the
+/// skinning field of the subject's body (benchmarks, tests, tools).
+pub struct TemplateGuide {
+    pub templates: Vec<Template>,
+    pub field: SkinningField,
+}
+
+impl TemplateGuide {
+    pub fn new(body: &BodyModel, shaped: &ShapedBody, outfit: &[GarmentType]) -> Result<Self, TemplateError> {
+        let field = SkinningField::build(
+            &shaped.vertices,
+            &body.weights,
+            skinning::DEFAULT_RESOLUTION,
+            skinning::DEFAULT_MARGIN,
+        );
+        let templates = outfit
+            .iter()
+            .map(|&g| make_template(body, shaped, g))
+            .collect::<Result<_, _>>()?;
+        Ok(Self { templates, field })
+    }
+
+    /// The prior of one frame.
+    pub fn prior(
+        &self,
+        body: &BodyModel,
+        shaped: &ShapedBody,
+        camera: &Camera,
+        frame: &Frame,
+    ) -> Vec<PriorCurve> {
+        template_prior(&self.templates, &self.field, body, shaped, camera, frame)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_to_a_closed_square() {
+        let sq = PriorCurve::new(
+            GarmentType::LongPants,
+            CurveName::LeftPant,
+            vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]],
+        );
+        // The closing side (0,10)-(0,0) counts.
+        assert!((sq.distance_within([-2.0, 5.0], 5.0) - 2.0).abs() < 1e-6);
+        assert!((sq.distance_within([5.0, 4.0], 5.0) - 4.0).abs() < 1e-6);
+        assert!(sq.distance_within([30.0, 5.0], 5.0).is_infinite());
+        assert!((sq.distance_within([13.0, 14.0], 10.0) - 5.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn registration_recovers_a_translation_within_its_limit() {
+        let circle: Vec<[f32; 2]> = (0..64)
+            .map(|i| {
+                let a = i as f32 / 64.0 * std::f32::consts::TAU;
+                [100.0 + 20.0 * a.cos(), 80.0 + 12.0 * a.sin()]
+            })
+            .collect();
+        let prior = PriorCurve::new(GarmentType::Dress, CurveName::Neck, circle.clone());
+        // Only the lower half is observed, moved by (3, -2).
+        let observed: Vec<[f32; 2]> = circle
+            .iter()
+            .filter(|p| p[1] > 80.0)
+            .map(|p| [p[0] + 3.0, p[1] - 2.0])
+            .collect();
+        let moved = prior.registered(&observed, 8.0, 10.0);
+        assert!(
+            (moved.points[0][0] - circle[0][0] - 3.0).abs() < 0.3,
+            "{:?}",
+            moved.points[0]
+        );
+        assert!(
+            (moved.points[0][1] - circle[0][1] + 2.0).abs() < 0.3,
+            "{:?}",
+            moved.points[0]
+        );
+        let bounded = prior.registered(&observed, 8.0, 1.0);
+        let d = [
+            bounded.points[0][0] - circle[0][0],
+            bounded.points[0][1] - circle[0][1],
+        ];
+        assert!(((d[0] * d[0] + d[1] * d[1]).sqrt() - 1.0).abs() < 1e-4);
+        // Too few points: unchanged.
+        assert_eq!(prior.registered(&observed[..3], 8.0, 10.0), prior);
+    }
+}
