@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Fidelity table on synthetic captures: for each outfit, motion and noise level, synthesize a capture,
 # reconstruct it and evaluate it against the truth. Usage: scripts/fidelity-table.sh [OUT_DIR] [FRAMES]
+# RECMV_RECONSTRUCT_FLAGS=--no-curves gives the template baseline with the same skinning.
 set -euo pipefail
 out=${1:-target/fidelity}
 frames=${2:-60}
@@ -12,7 +13,8 @@ for outfit in long_sleeve_upper,long_pants dress short_sleeve_upper,skirt; do
     for noise in 0 1; do
       dir="$out/${outfit//,/+}-$motion-n$noise"
       "$bin" synth --out "$dir/capture" --garments "$outfit" --motion "$motion" --noise "$noise" --frames "$frames" --seed 7 >/dev/null
-      "$bin" reconstruct "$dir/capture" --garments "$outfit" --out "$dir/result" >/dev/null 2>&1
+      # shellcheck disable=SC2086
+      "$bin" reconstruct "$dir/capture" --garments "$outfit" ${RECMV_RECONSTRUCT_FLAGS:-} --out "$dir/result" >/dev/null 2>&1
       "$bin" eval --result "$dir/result" --gt "$dir/capture/gt" --frame-stride 3 >/dev/null
       python3 - "$dir/result/eval.json" "$outfit" "$motion" "$noise" <<'PY'
 import json, sys

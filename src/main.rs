@@ -39,6 +39,9 @@ enum Command {
         garments: Vec<GarmentType>,
         #[arg(long, default_value = "standard")]
         preset: Preset,
+        /// Skip the curve stages and keep every template's outline (the baseline).
+        #[arg(long)]
+        no_curves: bool,
         #[arg(long)]
         out: PathBuf,
     },
@@ -176,6 +179,7 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
     let recon_options = ReconOptions {
         garments: options.garments.clone(),
         preset,
+        template_only: false,
     };
     let t = Instant::now();
     let result = recon::run(
@@ -229,6 +233,7 @@ fn run(cli: Cli) -> CliResult {
             capture,
             garments,
             preset,
+            no_curves,
             out,
         } => {
             let t0 = Instant::now();
@@ -241,7 +246,11 @@ fn run(cli: Cli) -> CliResult {
                 t0.elapsed().as_secs_f64()
             );
             let body = body()?;
-            let options = ReconOptions { garments, preset };
+            let options = ReconOptions {
+                garments,
+                preset,
+                template_only: no_curves,
+            };
             let progress = |e: ProgressEvent| match e {
                 ProgressEvent::StageFinished { stage, seconds } => eprintln!("  {stage}: {seconds:.2} s"),
                 ProgressEvent::Warning { message } => eprintln!("  warning: {message}"),

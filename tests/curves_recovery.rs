@@ -106,10 +106,12 @@ fn fitting_recovers_moved_curves_from_their_projections() {
         }
         observed.push(FrameCurves { frame: f, curves });
     }
+    let skin = recmv::garment::Skin::new(&shaped.vertices, &body.faces);
     let ctx = CurveContext {
         body: &body,
         shaped: &shaped,
         field: &field,
+        skin: &skin,
         camera: &camera,
         image_size: [size, size],
         poses,

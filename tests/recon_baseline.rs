@@ -52,6 +52,7 @@ fn baseline_poses_templates_with_the_body_and_exports_them() {
     let options = ReconOptions {
         garments: vec![],
         preset: Preset::Preview,
+        template_only: false,
     };
     let result = recon::run(
         &cap,
@@ -150,6 +151,7 @@ fn rest_pose_reproduces_the_template_exactly_and_checkpoints_resume() {
     let options = ReconOptions {
         garments: vec![GarmentType::Skirt],
         preset: Preset::Preview,
+        template_only: false,
     };
     let first = recon::run(
         &cap,
@@ -189,6 +191,7 @@ fn cancel_and_bad_outfits_stop_the_run() {
     let options = ReconOptions {
         garments: vec![],
         preset: Preset::Preview,
+        template_only: false,
     };
     let e = recon::run(
         &cap,
@@ -208,6 +211,7 @@ fn cancel_and_bad_outfits_stop_the_run() {
         let options = ReconOptions {
             garments,
             preset: Preset::Preview,
+            template_only: false,
         };
         let e = recon::run(
             &cap,

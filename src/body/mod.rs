@@ -8,7 +8,7 @@ pub use model::{
     BodyError, BodyModel, JOINT_NAMES, NUM_BETAS, NUM_JOINTS, POSE_LEN, PosedBody, ShapedBody,
     SkinningTransforms, joint_index,
 };
-pub use skinning::SkinningField;
+pub use skinning::{SkinningField, WeightSource};
 
 #[cfg(test)]
 mod tests;

@@ -429,3 +429,21 @@ fn normalize_weights(v: &mut W) {
         *v = [1.0 / NUM_JOINTS as f32; NUM_JOINTS];
     }
 }
+
+/// Anything that gives skinning weights and their spatial gradient at a canonical point: the field, or
+/// a garment's own rule built on it (a skirt's hanging tube).
+pub trait WeightSource: Sync {
+    fn weights_and_gradient(&self, p: [f32; 3]) -> (W, [[f32; 3]; NUM_JOINTS]);
+    fn weights_at(&self, p: [f32; 3]) -> W {
+        self.weights_and_gradient(p).0
+    }
+}
+
+impl WeightSource for SkinningField {
+    fn weights_and_gradient(&self, p: [f32; 3]) -> (W, [[f32; 3]; NUM_JOINTS]) {
+        SkinningField::weights_and_gradient(self, p)
+    }
+    fn weights_at(&self, p: [f32; 3]) -> W {
+        SkinningField::weights_at(self, p)
+    }
+}

@@ -6,7 +6,10 @@ pub mod types;
 pub use types::{CurveName, GarmentType};
 pub mod template;
 
-pub use template::{Template, TemplateError, make_template};
+pub use template::{Skin, Template, TemplateError, make_template};
+pub mod weights;
+
+pub use weights::{GarmentWeights, Hanging, garment_weights};
 
 #[cfg(test)]
 mod tests;

@@ -454,14 +454,43 @@ fn hang_tube(
 /// Where the offset surface folds into the body (inner thighs of heavy bodies, armpits), moves vertices
 /// back out along the nearest body normal, so the cloth never starts inside the skin.
 fn push_outside_body(points: &mut [[f32; 3]], body: &[[f32; 3]], normals: &[[f32; 3]], clearance: f32) {
-    let grid = crate::geometry::PointGrid::new(body, None);
-    for _ in 0..3 {
-        for p in points.iter_mut() {
-            let Some((i, _)) = grid.nearest(*p) else { return };
-            let n = normals[i as usize];
-            let d = crate::geometry::mesh::dot(sub(*p, body[i as usize]), n);
-            if d < clearance {
-                *p = add(*p, scale(n, clearance - d));
+    Skin::with_normals(body, normals).push_out(points, clearance);
+}
+
+/// The subject's skin as cloth sees it: a garment vertex must stay outside it.
+pub struct Skin {
+    vertices: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    grid: crate::geometry::PointGrid,
+}
+
+impl Skin {
+    /// The skin of a body mesh (canonical vertices of the shaped body and the model's faces).
+    pub fn new(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Self {
+        Self::with_normals(vertices, &vertex_normals(vertices, faces))
+    }
+
+    fn with_normals(vertices: &[[f32; 3]], normals: &[[f32; 3]]) -> Self {
+        Self {
+            vertices: vertices.to_vec(),
+            normals: normals.to_vec(),
+            grid: crate::geometry::PointGrid::new(vertices, None),
+        }
+    }
+
+    /// Moves points closer than `clearance` (metres) to the skin, or inside it, out along the nearest
+    /// skin vertex's normal; three rounds, since a move can bring a point nearer another part.
+    pub fn push_out(&self, points: &mut [[f32; 3]], clearance: f32) {
+        for _ in 0..3 {
+            for p in points.iter_mut() {
+                let Some((i, _)) = self.grid.nearest(*p) else {
+                    return;
+                };
+                let n = self.normals[i as usize];
+                let d = crate::geometry::mesh::dot(sub(*p, self.vertices[i as usize]), n);
+                if d < clearance {
+                    *p = add(*p, scale(n, clearance - d));
+                }
             }
         }
     }

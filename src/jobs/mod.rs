@@ -436,6 +436,7 @@ impl Jobs {
             options: ReconOptions {
                 garments: request.garments,
                 preset: request.preset,
+                template_only: false,
             },
             threads: job.threads.max(1),
             limits: self.config.capture_limits,

@@ -1,9 +1,10 @@
 //! The pipeline's one entry point: a capture, options, a progress sink, a cancel token and a checkpoint
 //! store in; one open mesh per garment over all frames out, with the job's quality report.
 //!
-//! Stages today: `templates` (subject's shaped body, skinning field, one template per garment) and `pose`
-//! (each template skinned to every frame's SMPL parameters): the honest baseline every later stage must
-//! beat. Curve, surface and registration stages slot in between without the call changing.
+//! Stages today: `templates` (subject's shaped body, skinning field, one template per garment),
+//! `curves2d` (visible feature curves of the keyframes), `curves` (3D curves fitted to them, the
+//! templates aligned to the curves, and the job's mask check on each curve) and `pose` (each garment
+//! skinned to every frame's SMPL parameters). Surface and registration stages slot in between.
 
 use std::time::Instant;
 
@@ -12,14 +13,16 @@ use serde::{Deserialize, Serialize};
 
 use super::curves::Curve3d;
 use super::curves::fit::FitOptions;
-use super::curves::stage::{CurveContext, FrameCurves, fit_curves, pose_curve};
+use super::curves::stage::{
+    CurveContext, CurveFit, FrameCurves, align_templates, curves_from_templates, fit_curves, pose_curve,
+};
 use super::curves2d::{ExtractOptions, frame_curves, project_joints, template_prior};
 use super::progress::{CancelToken, CheckpointStore, ProgressEvent, ProgressSink};
 use super::report::{Report, StageTiming, mask_iou_per_frame};
 use crate::body::{BodyModel, NUM_JOINTS, SkinningField, skinning};
 use crate::capture::{BodyModelId, Capture};
 use crate::export::{GarmentTrack, Sequence};
-use crate::garment::{GarmentType, Template, TemplateError, make_template};
+use crate::garment::{GarmentType, Skin, Template, TemplateError, make_template};
 
 /// Named trade-offs between time and accuracy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -90,6 +93,10 @@ pub struct ReconOptions {
     pub garments: Vec<GarmentType>,
     #[serde(default)]
     pub preset: Preset,
+    /// Skip the curve stages: every garment keeps its template outline (the baseline, for comparisons
+    /// and the quickest preview).
+    #[serde(default)]
+    pub template_only: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -151,35 +158,147 @@ fn pose_frame(
     (garments, skinned(&shaped.vertices, &body.weights))
 }
 
-/// Mean mask IoU per garment over `frames` for a set of canonical garments skinned with the body.
-fn keyframe_mask_iou(
-    capture: &Capture,
-    body: &BodyModel,
-    shaped: &crate::body::ShapedBody,
+/// Mask IoU of canonical garments skinned with the body, on a set of frames: the job's own measure of
+/// whether a stage made a garment explain the parsing maps better.
+struct MaskCheck<'a> {
+    capture: &'a Capture,
+    body: &'a BodyModel,
+    shaped: &'a crate::body::ShapedBody,
+    field: &'a SkinningField,
+    /// Skinning weights per garment vertex, kept from the templates (see `posing_weights`).
+    weights: &'a [Vec<[f32; NUM_JOINTS]>],
+    pelvis: [f32; 3],
+    skin: &'a Skin,
+    frames: &'a [usize],
+}
+
+impl MaskCheck<'_> {
+    /// Mean IoU per garment over the check's frames.
+    fn ious(&self, templates: &[Template]) -> Vec<f64> {
+        let weights = posing_weights(self.field, self.pelvis, templates, self.weights);
+        let per_frame: Vec<Vec<f64>> = self
+            .frames
+            .par_iter()
+            .filter_map(|&fi| {
+                let f = self.capture.frames.get(fi)?;
+                let (posed, body_vertices) = pose_frame(self.body, self.shaped, templates, &weights, f);
+                let views: Vec<super::report::GarmentView> = templates
+                    .iter()
+                    .zip(&posed)
+                    .map(|(t, p)| (t.garment_type, t.mesh.faces.as_slice(), p.as_slice()))
+                    .collect();
+                super::report::frame_ious(self.capture, fi, &views, &body_vertices, &self.body.faces)
+            })
+            .collect();
+        (0..templates.len())
+            .map(|g| per_frame.iter().map(|v| v[g]).sum::<f64>() / per_frame.len().max(1) as f64)
+            .collect()
+    }
+}
+
+/// Skinning weights of garment vertices: those the template's vertices had (`rest`) when the topology is
+/// the template's, the garment's own (`garment::weights`) otherwise. Alignment moves vertices, not what
+/// they hang from.
+fn posing_weights(
     field: &SkinningField,
+    pelvis: [f32; 3],
     templates: &[Template],
-    frames: &[usize],
-) -> Vec<f64> {
-    let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
+    rest: &[Vec<[f32; NUM_JOINTS]>],
+) -> Vec<Vec<[f32; NUM_JOINTS]>> {
+    templates
         .iter()
-        .map(|t| t.mesh.vertices.iter().map(|p| field.weights_at(*p)).collect())
-        .collect();
-    let per_frame: Vec<Vec<f64>> = frames
-        .par_iter()
-        .filter_map(|&fi| {
-            let f = capture.frames.get(fi)?;
-            let (posed, body_vertices) = pose_frame(body, shaped, templates, &weights, f);
-            let views: Vec<super::report::GarmentView> = templates
-                .iter()
-                .zip(&posed)
-                .map(|(t, p)| (t.garment_type, t.mesh.faces.as_slice(), p.as_slice()))
-                .collect();
-            super::report::frame_ious(capture, fi, &views, &body_vertices, &body.faces)
+        .enumerate()
+        .map(|(g, t)| match rest.get(g) {
+            Some(w) if w.len() == t.mesh.vertices.len() => w.clone(),
+            _ => crate::garment::garment_weights(t, field, pelvis),
         })
-        .collect();
-    (0..templates.len())
-        .map(|g| per_frame.iter().map(|v| v[g]).sum::<f64>() / per_frame.len().max(1) as f64)
         .collect()
+}
+
+/// An IoU change smaller than this is noise of the rasterization, not evidence.
+const IOU_SLACK: f64 = 0.005;
+
+/// The job's own check on the alignment: per garment, fitted curves are held where the template had
+/// them, one at a time, while holding one explains the parsing masks better (a wrong 2D curve must
+/// not make a garment worse, and one bad hem must not cost the good neckline); a garment that still
+/// matches its masks worse than its template did keeps the template.
+fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, progress: &dyn ProgressSink) {
+    let originals = curves_from_templates(templates);
+    for (i, report) in fit.per_curve.iter_mut().enumerate() {
+        if report.keyframes_seen == 0 && !report.held {
+            report.held = true;
+            fit.curves[i] = held_curve(&originals, &fit.curves[i]);
+        }
+    }
+    // Loops with no curve among the handles stay exactly where the template has them.
+    let fitted = |fit: &CurveFit, g: GarmentType, without: Option<usize>| -> Vec<Curve3d> {
+        (0..fit.curves.len())
+            .filter(|&i| fit.curves[i].garment == g && !fit.per_curve[i].held && Some(i) != without)
+            .map(|i| fit.curves[i].clone())
+            .collect()
+    };
+    let align = |t: &Template, curves: &[Curve3d]| {
+        if curves.is_empty() {
+            t.clone()
+        } else {
+            align_templates(std::slice::from_ref(t), curves, check.skin).swap_remove(0)
+        }
+    };
+    for (g, t) in templates.iter().enumerate() {
+        fit.templates[g] = align(t, &fitted(fit, t.garment_type, None));
+    }
+    let before = check.ious(templates);
+    let mut iou = check.ious(&fit.templates);
+    for (g, template) in templates.iter().enumerate() {
+        let mine: Vec<usize> = (0..fit.curves.len())
+            .filter(|&i| fit.curves[i].garment == template.garment_type)
+            .collect();
+        loop {
+            let mut best: Option<(usize, f64, Template)> = None;
+            for &i in mine.iter().filter(|&&i| !fit.per_curve[i].held) {
+                let mut trial = fit.templates.clone();
+                trial[g] = align(template, &fitted(fit, template.garment_type, Some(i)));
+                let v = check.ious(&trial)[g];
+                if v > iou[g] + IOU_SLACK && best.as_ref().is_none_or(|b| v > b.1) {
+                    best = Some((i, v, trial.swap_remove(g)));
+                }
+            }
+            let Some((i, v, aligned)) = best else { break };
+            progress.report(ProgressEvent::Warning {
+                message: format!(
+                    "{} {}: held at the template's outline (mask IoU {:.3} -> {v:.3} without it)",
+                    template.garment_type, fit.curves[i].name, iou[g]
+                ),
+            });
+            fit.curves[i] = held_curve(&originals, &fit.curves[i]);
+            fit.per_curve[i].held = true;
+            fit.templates[g] = aligned;
+            iou[g] = v;
+        }
+        if iou[g] + IOU_SLACK < before[g] {
+            progress.report(ProgressEvent::Warning {
+                message: format!(
+                    "{}: the curve-aligned mesh matched the parsing masks worse (IoU {:.3} vs {:.3}); \
+                     keeping the template",
+                    template.garment_type, iou[g], before[g]
+                ),
+            });
+            fit.templates[g] = template.clone();
+            for &i in &mine {
+                fit.curves[i] = held_curve(&originals, &fit.curves[i]);
+                fit.per_curve[i].held = true;
+            }
+        }
+    }
+}
+
+/// The template's own loop for a fitted curve (the same garment and name), or the curve itself.
+fn held_curve(originals: &[Curve3d], curve: &Curve3d) -> Curve3d {
+    originals
+        .iter()
+        .find(|c| c.garment == curve.garment && c.name == curve.name)
+        .cloned()
+        .unwrap_or_else(|| curve.clone())
 }
 
 /// `count` frame indices spread evenly over `frames` (all of them when there are fewer).
@@ -327,6 +446,9 @@ pub fn run(
     };
     finish(s, &mut timings);
 
+    let pelvis = shaped.joints[0].map(|x| x as f32);
+    let rest_weights = posing_weights(&field, pelvis, &templates, &[]);
+
     // Stages 2-3: 2D visible curves on keyframes, then 3D curves fitted to them and the templates aligned.
     let s = stage("curves2d");
     let keyframes = keyframe_indices(capture.frames.len(), options.preset.curve_keyframes());
@@ -361,7 +483,9 @@ pub fn run(
     if cancel.is_cancelled() {
         return Err(ReconError::Cancelled);
     }
-    let (templates, curves, curve_reports) = if pieces == 0 {
+    let (templates, curves, curve_reports) = if options.template_only {
+        (templates, Vec::new(), Vec::new())
+    } else if pieces == 0 {
         progress.report(ProgressEvent::Warning {
             message:
                 "no feature curves were found in the parsing maps; the garments keep their template outlines"
@@ -370,10 +494,12 @@ pub fn run(
         (templates, Vec::new(), Vec::new())
     } else {
         let s = stage("curves");
+        let skin = Skin::new(&shaped.vertices, &body.faces);
         let ctx = CurveContext {
             body,
             shaped: &shaped,
             field: &field,
+            skin: &skin,
             camera: &capture.camera,
             image_size: capture.image_size,
             poses: capture.frames.iter().map(|f| (f.pose, f.trans)).collect(),
@@ -418,22 +544,21 @@ pub fn run(
                     return Err(ReconError::Cancelled);
                 }
                 let mut fit = fit;
-                // The job's own check: an aligned garment must explain the parsing masks at least as well
-                // as its template did, or the template stays (a wrong 2D curve must not make it worse).
-                let before = keyframe_mask_iou(capture, body, &shaped, &field, &templates, &keyframes);
-                let after = keyframe_mask_iou(capture, body, &shaped, &field, &fit.templates, &keyframes);
-                for (g, (b, a)) in before.iter().zip(&after).enumerate() {
-                    if *a + 0.005 < *b {
-                        progress.report(ProgressEvent::Warning {
-                            message: format!(
-                                "{}: the curve-aligned mesh matched the parsing masks worse (IoU {a:.3} vs {b:.3}); \
-                                 keeping the template",
-                                templates[g].garment_type
-                            ),
-                        });
-                        fit.templates[g] = templates[g].clone();
-                    }
-                }
+                select_curves(
+                    &MaskCheck {
+                        capture,
+                        body,
+                        shaped: &shaped,
+                        field: &field,
+                        weights: &rest_weights,
+                        pelvis,
+                        skin: &skin,
+                        frames: &keyframes,
+                    },
+                    &templates,
+                    &mut fit,
+                    progress,
+                );
                 let ckpt = CurvesCheckpoint {
                     garments: garments.clone(),
                     betas: capture.body.betas,
@@ -458,10 +583,7 @@ pub fn run(
 
     // Stage 4: pose every template in every frame.
     let s = stage("pose");
-    let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
-        .iter()
-        .map(|t| t.mesh.vertices.par_iter().map(|p| field.weights_at(*p)).collect())
-        .collect();
+    let weights = posing_weights(&field, pelvis, &templates, &rest_weights);
     let frames = capture.frames.len();
     let mut per_frame: Vec<Vec<Vec<[f32; 3]>>> = Vec::with_capacity(frames);
     let mut bodies = Vec::with_capacity(frames);

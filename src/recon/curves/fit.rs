@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::model::{Curve3d, Rigid, a3, v3};
-use crate::body::{SkinningField, SkinningTransforms};
+use crate::body::{SkinningTransforms, WeightSource};
 use crate::camera::Camera;
 use crate::geometry::PointGrid;
 
@@ -80,7 +80,7 @@ pub fn projection_gradient(
     points: &[[f64; 3]],
     curve: usize,
     keyframes: &[Keyframe],
-    field: &SkinningField,
+    field: &dyn WeightSource,
     camera: &Camera,
     huber: f64,
 ) -> (f64, Vec<[f64; 3]>, f64) {
@@ -293,7 +293,7 @@ pub fn fit_rigid(
     curve: &Curve3d,
     index: usize,
     keyframes: &[Keyframe],
-    field: &SkinningField,
+    field: &dyn WeightSource,
     camera: &Camera,
     options: &FitOptions,
     cancelled: &dyn Fn() -> bool,
@@ -352,7 +352,7 @@ pub fn fit_nonrigid(
     curve: &mut Curve3d,
     index: usize,
     keyframes: &[Keyframe],
-    field: &SkinningField,
+    field: &dyn WeightSource,
     camera: &Camera,
     surface: &PointGrid,
     options: &FitOptions,
@@ -411,7 +411,7 @@ pub fn fit_nonrigid(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::body::{BodyModel, skinning};
+    use crate::body::{BodyModel, SkinningField, skinning};
     use std::sync::OnceLock;
 
     fn setup() -> &'static (BodyModel, SkinningField) {

@@ -6,9 +6,9 @@ use serde::Serialize;
 
 use super::fit::{CurveObservation, FitLosses, FitOptions, Keyframe, fit_nonrigid, fit_rigid};
 use super::model::{CURVE_POINTS, Curve3d, resample_closed};
-use crate::body::{BodyModel, ShapedBody, SkinningField, SkinningTransforms};
+use crate::body::{BodyModel, ShapedBody, SkinningField, SkinningTransforms, WeightSource};
 use crate::camera::Camera;
-use crate::garment::{CurveName, GarmentType, Template};
+use crate::garment::{CurveName, GarmentType, GarmentWeights, Hanging, Skin, Template};
 use crate::geometry::PointGrid;
 use crate::geometry::laplacian::{HandleOptions, deform_with_handles};
 use crate::render::{DepthSampling, RasterOptions, point_visible_with, rasterize_many};
@@ -54,6 +54,10 @@ pub struct CurveReport {
     pub keyframes_seen: usize,
     pub rigid: FitLosses,
     pub nonrigid: FitLosses,
+    /// This curve stayed where the template had it: no keyframe observed it, or the job's mask check
+    /// found that aligning the garment to it explained the parsing masks worse.
+    #[serde(default)]
+    pub held: bool,
 }
 
 /// Everything the curve stages need about the subject and the video.
@@ -61,6 +65,8 @@ pub struct CurveContext<'a> {
     pub body: &'a BodyModel,
     pub shaped: &'a ShapedBody,
     pub field: &'a SkinningField,
+    /// The shaped body's skin, which aligned garments stay outside.
+    pub skin: &'a Skin,
     pub camera: &'a Camera,
     pub image_size: [u32; 2],
     /// Per frame: SMPL pose and translation.
@@ -122,12 +128,17 @@ pub fn observe(
     templates: &[Template],
     frames: &[FrameCurves],
     outfit: &[GarmentType],
+    hanging: &[Option<Hanging>],
 ) -> Vec<Keyframe> {
     let [w, h] = ctx.image_size;
     let (w, h) = (w as usize, h as usize);
+    let source = |g: GarmentType| weight_source(ctx.field, outfit, hanging, g);
     let template_weights: Vec<Vec<[f32; 24]>> = templates
         .iter()
-        .map(|t| t.mesh.vertices.iter().map(|p| ctx.field.weights_at(*p)).collect())
+        .map(|t| {
+            let s = source(t.garment_type);
+            t.mesh.vertices.iter().map(|p| s.weights_at(*p)).collect()
+        })
         .collect();
     frames
         .par_iter()
@@ -178,12 +189,13 @@ pub fn observe(
                     if t.is_empty() {
                         return None;
                     }
+                    let weights = source(c.garment);
                     let visible = c
                         .points()
                         .iter()
                         .map(|p| {
                             let pf = p.map(|x| x as f32);
-                            let s = project(skinning.apply(&ctx.field.weights_at(pf), pf));
+                            let s = project(skinning.apply(&weights.weights_at(pf), pf));
                             let seen = |r: &Option<crate::render::Raster>, tol: f32| {
                                 r.as_ref()
                                     .is_some_and(|r| point_visible_with(r, s, tol, DepthSampling::Nearest))
@@ -203,8 +215,13 @@ pub fn observe(
         .collect()
 }
 
-/// Moves each template so its curve loops land on the curves (Laplacian handle deformation).
-pub fn align_templates(templates: &[Template], curves: &[Curve3d]) -> Vec<Template> {
+/// Garment vertices keep this far from the skin after alignment (metres): cloth lies on the skin, and a
+/// hem pulled tight onto a leg must not drag the tube above it into the leg.
+pub const ALIGN_CLEARANCE: f32 = 0.004;
+
+/// Moves each template so its curve loops land on the curves (Laplacian handle deformation), then out
+/// of the `skin`. A loop with no curve in `curves` moves with the rest of the mesh.
+pub fn align_templates(templates: &[Template], curves: &[Curve3d], skin: &Skin) -> Vec<Template> {
     templates
         .par_iter()
         .map(|t| {
@@ -226,19 +243,71 @@ pub fn align_templates(templates: &[Template], curves: &[Curve3d]) -> Vec<Templa
                     })
                     .collect();
                 let total: f64 = seg.iter().sum::<f64>().max(1e-12);
+                let mut fractions = Vec::with_capacity(m);
                 let mut walked = 0.0;
+                for s in &seg {
+                    fractions.push(walked / total);
+                    walked += s;
+                }
+                let (offset, direction) = loop_correspondence(curve, &pts, &fractions);
                 for (k, &v) in lp.iter().enumerate() {
-                    let target = curve.at_fraction(walked / total);
+                    let target = curve.at_fraction(offset + direction * fractions[k]);
                     handles.push((v, target.map(|x| x as f32)));
-                    walked += seg[k];
                 }
             }
             let deformed = deform_with_handles(&t.mesh, &handles, &HandleOptions::default());
             let mut out = t.clone();
             out.mesh.vertices = deformed.vertices;
+            skin.push_out(&mut out.mesh.vertices, ALIGN_CLEARANCE);
             out
         })
         .collect()
+}
+
+/// Where along `curve` a template loop's vertices (`pts`, at arc-length `fractions` from vertex 0) land:
+/// the start offset and direction (+1 or -1) that move them least. The fits may turn a curve about its
+/// axis or reverse it, and a loop pulled onto its curve from the wrong start twists the garment's tube.
+fn loop_correspondence(curve: &Curve3d, pts: &[[f32; 3]], fractions: &[f64]) -> (f64, f64) {
+    let k = (pts.len() * 4).clamp(16, 1024);
+    let samples: Vec<[f64; 3]> = (0..k).map(|i| curve.at_fraction(i as f64 / k as f64)).collect();
+    let mut best = (f64::INFINITY, 0.0, 1.0);
+    for direction in [1.0f64, -1.0] {
+        for start in 0..k {
+            let mut cost = 0.0;
+            for (p, f) in pts.iter().zip(fractions) {
+                let i = (start as f64 + direction * f * k as f64)
+                    .round()
+                    .rem_euclid(k as f64) as usize
+                    % k;
+                let q = samples[i];
+                cost += (0..3).map(|d| (q[d] - p[d] as f64).powi(2)).sum::<f64>();
+                if cost >= best.0 {
+                    break;
+                }
+            }
+            if cost < best.0 {
+                best = (cost, start as f64 / k as f64, direction);
+            }
+        }
+    }
+    (best.1, best.2)
+}
+
+/// The weights a garment's points are skinned with: the field, leaning towards the pelvis down a skirt's
+/// or dress's hanging tube (garment::weights), as the pose stage skins the garment itself.
+fn weight_source<'a>(
+    field: &'a SkinningField,
+    outfit: &[GarmentType],
+    hanging: &[Option<Hanging>],
+    garment: GarmentType,
+) -> GarmentWeights<'a> {
+    GarmentWeights {
+        field,
+        hanging: outfit
+            .iter()
+            .position(|&g| g == garment)
+            .and_then(|i| hanging.get(i).copied().flatten()),
+    }
 }
 
 /// Points to pull curves onto: the garment's vertices, edge midpoints and face centroids.
@@ -268,13 +337,25 @@ pub fn fit_curves(
     cancelled: &dyn Fn() -> bool,
 ) -> CurveFit {
     let outfit: Vec<GarmentType> = templates.iter().map(|t| t.garment_type).collect();
+    let pelvis = ctx.shaped.joints[0].map(|x| x as f32);
+    let hanging: Vec<Option<Hanging>> = templates
+        .iter()
+        .map(|t| Hanging::of(t, ctx.field, pelvis))
+        .collect();
+    let source = |g: GarmentType| weight_source(ctx.field, &outfit, &hanging, g);
     let mut curves = curves_from_templates(templates);
     let total = (curves.len() * 2).max(1) as f64;
-    let keyframes = observe(ctx, &curves, templates, frames, &outfit);
+    let keyframes = observe(ctx, &curves, templates, frames, &outfit, &hanging);
     let mut rigid_losses = Vec::with_capacity(curves.len());
     for i in 0..curves.len() {
         let (rigid, losses) = fit_rigid(
-            &curves[i], i, &keyframes, ctx.field, ctx.camera, options, cancelled,
+            &curves[i],
+            i,
+            &keyframes,
+            &source(curves[i].garment),
+            ctx.camera,
+            options,
+            cancelled,
         );
         curves[i].apply_rigid(&rigid);
         rigid_losses.push(losses);
@@ -283,18 +364,19 @@ pub fn fit_curves(
             &[(format!("{}_rigid_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    let mut aligned = align_templates(templates, &curves);
-    let keyframes = observe(ctx, &curves, &aligned, frames, &outfit);
+    let mut aligned = align_templates(templates, &curves, ctx.skin);
+    let keyframes = observe(ctx, &curves, &aligned, frames, &outfit, &hanging);
     let surfaces: Vec<PointGrid> = aligned.iter().map(surface_samples).collect();
     let mut nonrigid_losses = Vec::with_capacity(curves.len());
     let n = curves.len();
     for i in 0..n {
         let g = outfit.iter().position(|&g| g == curves[i].garment).unwrap_or(0);
+        let weights = source(curves[i].garment);
         let losses = fit_nonrigid(
             &mut curves[i],
             i,
             &keyframes,
-            ctx.field,
+            &weights,
             ctx.camera,
             &surfaces[g],
             options,
@@ -306,7 +388,7 @@ pub fn fit_curves(
             &[(format!("{}_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    aligned = align_templates(templates, &curves);
+    aligned = align_templates(templates, &curves, ctx.skin);
     let per_curve = curves
         .iter()
         .enumerate()
@@ -323,6 +405,7 @@ pub fn fit_curves(
                 .count(),
             rigid: rigid_losses[i],
             nonrigid: nonrigid_losses[i],
+            held: false,
         })
         .collect();
     CurveFit {
