@@ -106,6 +106,23 @@ fn curve_stages_run_align_the_templates_and_resume_from_their_checkpoint() {
     assert_eq!(fitted(&again), 0, "the second run restored the fit");
     assert!(second.templates == first.templates, "restored templates differ");
     assert!(second.curves == first.curves, "restored curves differ");
+    // A checkpoint another version wrote is not restored: the stage fits again.
+    let mut saved: serde_json::Value = serde_json::from_slice(&checkpoints.load("curves").unwrap()).unwrap();
+    saved["written_by"] = "0.0.0/stages-1".into();
+    checkpoints
+        .save("curves", &serde_json::to_vec(&saved).unwrap())
+        .unwrap();
+    let third = CollectProgress::default();
+    recon::run(
+        &synth.capture,
+        &body,
+        &options,
+        &third,
+        &CancelToken::new(),
+        &checkpoints,
+    )
+    .unwrap();
+    assert!(fitted(&third) > 0, "an old version's checkpoint was restored");
 }
 
 #[test]

@@ -311,6 +311,10 @@ pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
     out
 }
 
+/// Which code wrote a checkpoint: a stage restores only its own version's work, so a re-run after an
+/// upgrade (or into an old output folder) fits again. Bump the suffix when a stage's output changes.
+const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-2");
+
 #[derive(Serialize, Deserialize)]
 struct SavedTemplate {
     vertices: Vec<[f32; 3]>,
@@ -331,6 +335,8 @@ impl SavedTemplate {
 /// The curve stage's output, so a re-run after a crash skips the fit.
 #[derive(Serialize, Deserialize)]
 struct CurvesCheckpoint {
+    #[serde(default)]
+    written_by: String,
     garments: Vec<GarmentType>,
     betas: [f32; 10],
     preset: Preset,
@@ -344,6 +350,8 @@ type Positions = Vec<[f32; 3]>;
 
 #[derive(Serialize, Deserialize)]
 struct TemplatesCheckpoint {
+    #[serde(default)]
+    written_by: String,
     garments: Vec<GarmentType>,
     betas: [f32; 10],
     meshes: Vec<SavedTemplate>,
@@ -405,7 +413,7 @@ pub fn run(
     let restored = checkpoints
         .load("templates")
         .and_then(|b| serde_json::from_slice::<TemplatesCheckpoint>(&b).ok())
-        .filter(|c| c.garments == garments && c.betas == capture.body.betas);
+        .filter(|c| c.written_by == WRITTEN_BY && c.garments == garments && c.betas == capture.body.betas);
     let templates: Vec<Template> = match restored {
         Some(c) => garments
             .iter()
@@ -430,6 +438,7 @@ pub fn run(
                 }
             }
             let ckpt = TemplatesCheckpoint {
+                written_by: WRITTEN_BY.into(),
                 garments: garments.clone(),
                 betas: capture.body.betas,
                 meshes: out.iter().map(SavedTemplate::of).collect(),
@@ -515,7 +524,10 @@ pub fn run(
             .load("curves")
             .and_then(|b| serde_json::from_slice::<CurvesCheckpoint>(&b).ok())
             .filter(|c| {
-                c.garments == garments && c.betas == capture.body.betas && c.preset == options.preset
+                c.written_by == WRITTEN_BY
+                    && c.garments == garments
+                    && c.betas == capture.body.betas
+                    && c.preset == options.preset
             });
         let (aligned, curves, reports) = match restored {
             Some(c) => (
@@ -560,6 +572,7 @@ pub fn run(
                     progress,
                 );
                 let ckpt = CurvesCheckpoint {
+                    written_by: WRITTEN_BY.into(),
                     garments: garments.clone(),
                     betas: capture.body.betas,
                     preset: options.preset,
