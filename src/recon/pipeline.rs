@@ -164,10 +164,8 @@ struct MaskCheck<'a> {
     capture: &'a Capture,
     body: &'a BodyModel,
     shaped: &'a crate::body::ShapedBody,
-    field: &'a SkinningField,
-    /// Skinning weights per garment vertex, kept from the templates (see `posing_weights`).
+    /// Skinning weights per garment vertex, the templates' (alignment keeps the topology).
     weights: &'a [Vec<[f32; NUM_JOINTS]>],
-    pelvis: [f32; 3],
     skin: &'a Skin,
     frames: &'a [usize],
 }
@@ -175,13 +173,12 @@ struct MaskCheck<'a> {
 impl MaskCheck<'_> {
     /// Mean IoU per garment over the check's frames.
     fn ious(&self, templates: &[Template]) -> Vec<f64> {
-        let weights = posing_weights(self.field, self.pelvis, templates, self.weights);
         let per_frame: Vec<Vec<f64>> = self
             .frames
             .par_iter()
             .filter_map(|&fi| {
                 let f = self.capture.frames.get(fi)?;
-                let (posed, body_vertices) = pose_frame(self.body, self.shaped, templates, &weights, f);
+                let (posed, body_vertices) = pose_frame(self.body, self.shaped, templates, self.weights, f);
                 let views: Vec<super::report::GarmentView> = templates
                     .iter()
                     .zip(&posed)
@@ -196,25 +193,6 @@ impl MaskCheck<'_> {
     }
 }
 
-/// Skinning weights of garment vertices: those the template's vertices had (`rest`) when the topology is
-/// the template's, the garment's own (`garment::weights`) otherwise. Alignment moves vertices, not what
-/// they hang from.
-fn posing_weights(
-    field: &SkinningField,
-    pelvis: [f32; 3],
-    templates: &[Template],
-    rest: &[Vec<[f32; NUM_JOINTS]>],
-) -> Vec<Vec<[f32; NUM_JOINTS]>> {
-    templates
-        .iter()
-        .enumerate()
-        .map(|(g, t)| match rest.get(g) {
-            Some(w) if w.len() == t.mesh.vertices.len() => w.clone(),
-            _ => crate::garment::garment_weights(t, field, pelvis),
-        })
-        .collect()
-}
-
 /// An IoU change smaller than this is noise of the rasterization, not evidence.
 const IOU_SLACK: f64 = 0.005;
 
@@ -223,30 +201,15 @@ const IOU_SLACK: f64 = 0.005;
 /// not make a garment worse, and one bad hem must not cost the good neckline); a garment that still
 /// matches its masks worse than its template did keeps the template.
 fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, progress: &dyn ProgressSink) {
+    // The fit starts from these, in the same order, so curve i's template loop is originals[i].
     let originals = curves_from_templates(templates);
-    for (i, report) in fit.per_curve.iter_mut().enumerate() {
-        if report.keyframes_seen == 0 && !report.held {
-            report.held = true;
-            fit.curves[i] = held_curve(&originals, &fit.curves[i]);
-        }
-    }
     // Loops with no curve among the handles stay exactly where the template has them.
-    let fitted = |fit: &CurveFit, g: GarmentType, without: Option<usize>| -> Vec<Curve3d> {
+    let fitted = |fit: &CurveFit, g: GarmentType, without: usize| -> Vec<Curve3d> {
         (0..fit.curves.len())
-            .filter(|&i| fit.curves[i].garment == g && !fit.per_curve[i].held && Some(i) != without)
+            .filter(|&i| fit.curves[i].garment == g && !fit.per_curve[i].held && i != without)
             .map(|i| fit.curves[i].clone())
             .collect()
     };
-    let align = |t: &Template, curves: &[Curve3d]| {
-        if curves.is_empty() {
-            t.clone()
-        } else {
-            align_templates(std::slice::from_ref(t), curves, check.skin).swap_remove(0)
-        }
-    };
-    for (g, t) in templates.iter().enumerate() {
-        fit.templates[g] = align(t, &fitted(fit, t.garment_type, None));
-    }
     let before = check.ious(templates);
     let mut iou = check.ious(&fit.templates);
     for (g, template) in templates.iter().enumerate() {
@@ -257,7 +220,12 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
             let mut best: Option<(usize, f64, Template)> = None;
             for &i in mine.iter().filter(|&&i| !fit.per_curve[i].held) {
                 let mut trial = fit.templates.clone();
-                trial[g] = align(template, &fitted(fit, template.garment_type, Some(i)));
+                trial[g] = align_templates(
+                    std::slice::from_ref(template),
+                    &fitted(fit, template.garment_type, i),
+                    check.skin,
+                )
+                .swap_remove(0);
                 let v = check.ious(&trial)[g];
                 if v > iou[g] + IOU_SLACK && best.as_ref().is_none_or(|b| v > b.1) {
                     best = Some((i, v, trial.swap_remove(g)));
@@ -270,7 +238,7 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
                     template.garment_type, fit.curves[i].name, iou[g]
                 ),
             });
-            fit.curves[i] = held_curve(&originals, &fit.curves[i]);
+            fit.curves[i] = originals[i].clone();
             fit.per_curve[i].held = true;
             fit.templates[g] = aligned;
             iou[g] = v;
@@ -285,20 +253,11 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
             });
             fit.templates[g] = template.clone();
             for &i in &mine {
-                fit.curves[i] = held_curve(&originals, &fit.curves[i]);
+                fit.curves[i] = originals[i].clone();
                 fit.per_curve[i].held = true;
             }
         }
     }
-}
-
-/// The template's own loop for a fitted curve (the same garment and name), or the curve itself.
-fn held_curve(originals: &[Curve3d], curve: &Curve3d) -> Curve3d {
-    originals
-        .iter()
-        .find(|c| c.garment == curve.garment && c.name == curve.name)
-        .cloned()
-        .unwrap_or_else(|| curve.clone())
 }
 
 /// `count` frame indices spread evenly over `frames` (all of them when there are fewer).
@@ -455,18 +414,27 @@ pub fn run(
     };
     finish(s, &mut timings);
 
+    // Alignment moves vertices, not what they hang from: every stage poses garments with these.
     let pelvis = shaped.joints[0].map(|x| x as f32);
-    let rest_weights = posing_weights(&field, pelvis, &templates, &[]);
+    let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
+        .iter()
+        .map(|t| crate::garment::garment_weights(t, &field, pelvis))
+        .collect();
 
     // Stages 2-3: 2D visible curves on keyframes, then 3D curves fitted to them and the templates aligned.
     let s = stage("curves2d");
-    let keyframes = keyframe_indices(capture.frames.len(), options.preset.curve_keyframes());
+    // The baseline looks for no curves.
+    let keyframes = if options.template_only {
+        Vec::new()
+    } else {
+        keyframe_indices(capture.frames.len(), options.preset.curve_keyframes())
+    };
     let observed: Vec<FrameCurves> = keyframes
         .par_iter()
         .map(|&i| {
             let frame = &capture.frames[i];
             let joints = project_joints(body, &shaped, &capture.camera, frame);
-            let prior = template_prior(&templates, &field, body, &shaped, &capture.camera, frame);
+            let prior = template_prior(&templates, &weights, body, &shaped, &capture.camera, frame);
             let mut fc = frame_curves(
                 frame,
                 capture.scheme,
@@ -561,9 +529,7 @@ pub fn run(
                         capture,
                         body,
                         shaped: &shaped,
-                        field: &field,
-                        weights: &rest_weights,
-                        pelvis,
+                        weights: &weights,
                         skin: &skin,
                         frames: &keyframes,
                     },
@@ -596,7 +562,6 @@ pub fn run(
 
     // Stage 4: pose every template in every frame.
     let s = stage("pose");
-    let weights = posing_weights(&field, pelvis, &templates, &rest_weights);
     let frames = capture.frames.len();
     let mut per_frame: Vec<Vec<Vec<[f32; 3]>>> = Vec::with_capacity(frames);
     let mut bodies = Vec::with_capacity(frames);

@@ -220,7 +220,8 @@ pub fn observe(
 pub const ALIGN_CLEARANCE: f32 = 0.004;
 
 /// Moves each template so its curve loops land on the curves (Laplacian handle deformation), then out
-/// of the `skin`. A loop with no curve in `curves` moves with the rest of the mesh.
+/// of the `skin`. A loop with no curve in `curves` moves with the rest of the mesh; a template with none
+/// stays as it is.
 pub fn align_templates(templates: &[Template], curves: &[Curve3d], skin: &Skin) -> Vec<Template> {
     templates
         .par_iter()
@@ -254,6 +255,9 @@ pub fn align_templates(templates: &[Template], curves: &[Curve3d], skin: &Skin) 
                     let target = curve.at_fraction(offset + direction * fractions[k]);
                     handles.push((v, target.map(|x| x as f32)));
                 }
+            }
+            if handles.is_empty() {
+                return t.clone();
             }
             let deformed = deform_with_handles(&t.mesh, &handles, &HandleOptions::default());
             let mut out = t.clone();
@@ -343,7 +347,8 @@ pub fn fit_curves(
         .map(|t| Hanging::of(t, ctx.field, pelvis))
         .collect();
     let source = |g: GarmentType| weight_source(ctx.field, &outfit, &hanging, g);
-    let mut curves = curves_from_templates(templates);
+    let initial = curves_from_templates(templates);
+    let mut curves = initial.clone();
     let total = (curves.len() * 2).max(1) as f64;
     let keyframes = observe(ctx, &curves, templates, frames, &outfit, &hanging);
     let mut rigid_losses = Vec::with_capacity(curves.len());
@@ -364,7 +369,7 @@ pub fn fit_curves(
             &[(format!("{}_rigid_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    let mut aligned = align_templates(templates, &curves, ctx.skin);
+    let aligned = align_templates(templates, &curves, ctx.skin);
     let keyframes = observe(ctx, &curves, &aligned, frames, &outfit, &hanging);
     let surfaces: Vec<PointGrid> = aligned.iter().map(surface_samples).collect();
     let mut nonrigid_losses = Vec::with_capacity(curves.len());
@@ -388,29 +393,43 @@ pub fn fit_curves(
             &[(format!("{}_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    aligned = align_templates(templates, &curves, ctx.skin);
-    let per_curve = curves
+    let per_curve: Vec<CurveReport> = curves
         .iter()
         .enumerate()
-        .map(|(i, c)| CurveReport {
-            garment: c.garment,
-            curve: c.name,
-            keyframes_seen: keyframes
+        .map(|(i, c)| {
+            let keyframes_seen = keyframes
                 .iter()
                 .filter(|k| {
                     k.observations[i]
                         .as_ref()
                         .is_some_and(|o| o.visible.iter().any(|v| *v))
                 })
-                .count(),
-            rigid: rigid_losses[i],
-            nonrigid: nonrigid_losses[i],
-            held: false,
+                .count();
+            CurveReport {
+                garment: c.garment,
+                curve: c.name,
+                keyframes_seen,
+                rigid: rigid_losses[i],
+                nonrigid: nonrigid_losses[i],
+                // Nothing observed it (a waist under a shirt): it stays where the template has it.
+                held: keyframes_seen == 0,
+            }
         })
         .collect();
+    for (curve, (report, initial)) in curves.iter_mut().zip(per_curve.iter().zip(&initial)) {
+        if report.held {
+            *curve = initial.clone();
+        }
+    }
+    let observed: Vec<Curve3d> = curves
+        .iter()
+        .zip(&per_curve)
+        .filter(|(_, r)| !r.held)
+        .map(|(c, _)| c.clone())
+        .collect();
     CurveFit {
+        templates: align_templates(templates, &observed, ctx.skin),
         curves,
-        templates: aligned,
         per_curve,
     }
 }

@@ -24,24 +24,11 @@ pub(crate) fn remove_specks(labels: &mut [u8], w: usize, h: usize, min_px: usize
         region.clear();
         while let Some(i) = stack.pop() {
             region.push(i);
-            let (x, y) = (i % w, i / w);
-            let mut visit = |j: usize| {
+            for j in neighbours4(i, w, h).into_iter().flatten() {
                 if !seen[j] && labels[j] == label {
                     seen[j] = true;
                     stack.push(j);
                 }
-            };
-            if x > 0 {
-                visit(i - 1);
-            }
-            if x + 1 < w {
-                visit(i + 1);
-            }
-            if y > 0 {
-                visit(i - w);
-            }
-            if y + 1 < h {
-                visit(i + w);
             }
         }
         if region.len() >= min_px {
@@ -49,14 +36,7 @@ pub(crate) fn remove_specks(labels: &mut [u8], w: usize, h: usize, min_px: usize
         }
         let mut counts = [0u32; 256];
         for &i in &region {
-            let (x, y) = (i % w, i / w);
-            let around = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < w).then(|| i + 1),
-                (y > 0).then(|| i - w),
-                (y + 1 < h).then(|| i + w),
-            ];
-            for j in around.into_iter().flatten() {
+            for j in neighbours4(i, w, h).into_iter().flatten() {
                 if labels[j] != label {
                     counts[labels[j] as usize] += 1;
                 }
@@ -71,6 +51,17 @@ pub(crate) fn remove_specks(labels: &mut [u8], w: usize, h: usize, min_px: usize
             }
         }
     }
+}
+
+/// The 4-neighbours of pixel `i` in a `w` by `h` row-major map, None past the border.
+pub(crate) fn neighbours4(i: usize, w: usize, h: usize) -> [Option<usize>; 4] {
+    let (x, y) = (i % w, i / w);
+    [
+        (x > 0).then(|| i - 1),
+        (x + 1 < w).then(|| i + 1),
+        (y > 0).then(|| i - w),
+        (y + 1 < h).then(|| i + w),
+    ]
 }
 
 #[cfg(test)]

@@ -7,10 +7,10 @@
 
 use super::skeleton::segment_distance;
 use crate::body::skinning;
-use crate::body::{BodyModel, ShapedBody, SkinningField};
+use crate::body::{BodyModel, NUM_JOINTS, ShapedBody, SkinningField};
 use crate::camera::Camera;
 use crate::capture::Frame;
-use crate::garment::{CurveName, GarmentType, Template, TemplateError, make_template};
+use crate::garment::{CurveName, GarmentType, Template, TemplateError, garment_weights, make_template};
 
 /// One template curve loop in a frame's pixels, closed (its last point joins its first).
 #[derive(Debug, Clone, PartialEq)]
@@ -130,11 +130,12 @@ fn closest_on_segment(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> ([f32; 2], f32) 
     (q, ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
 }
 
-/// The templates' curve loops in one frame: skinned with the frame's pose through `field`, projected
-/// by `camera`. A loop with any point behind the camera is left out (it would fold across the image).
+/// The templates' curve loops in one frame: skinned with the frame's pose and the templates' own vertex
+/// `weights` (as the pipeline poses the garments), projected by `camera`. A loop with any point behind
+/// the camera is left out (it would fold across the image).
 pub fn template_prior(
     templates: &[Template],
-    field: &SkinningField,
+    weights: &[Vec<[f32; NUM_JOINTS]>],
     body: &BodyModel,
     shaped: &ShapedBody,
     camera: &Camera,
@@ -142,13 +143,13 @@ pub fn template_prior(
 ) -> Vec<PriorCurve> {
     let (_, skinning, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
     let mut out = Vec::new();
-    for t in templates {
+    for (t, w) in templates.iter().zip(weights) {
         for (name, lp) in &t.curves {
             let pts: Option<Vec<[f32; 2]>> = lp
                 .iter()
-                .filter_map(|&v| t.mesh.vertices.get(v as usize))
-                .map(|&p| {
-                    let (uv, z) = camera.project_with_depth(skinning.apply(&field.weights_at(p), p));
+                .filter_map(|&v| Some((*t.mesh.vertices.get(v as usize)?, w.get(v as usize)?)))
+                .map(|(p, w)| {
+                    let (uv, z) = camera.project_with_depth(skinning.apply(w, p));
                     (z > 0.0 && uv[0].is_finite() && uv[1].is_finite()).then_some(uv)
                 })
                 .collect();
@@ -160,11 +161,11 @@ pub fn template_prior(
     out
 }
 
-/// What a prior needs when no pipeline has made it: the outfit's templates on the subject and the
-/// skinning field of the subject's body (benchmarks, tests, tools).
+/// What a prior needs when no pipeline has made it: the outfit's templates on the subject and their
+/// skinning weights (benchmarks, tests, tools).
 pub struct TemplateGuide {
     pub templates: Vec<Template>,
-    pub field: SkinningField,
+    pub weights: Vec<Vec<[f32; NUM_JOINTS]>>,
 }
 
 impl TemplateGuide {
@@ -175,11 +176,16 @@ impl TemplateGuide {
             skinning::DEFAULT_RESOLUTION,
             skinning::DEFAULT_MARGIN,
         );
-        let templates = outfit
+        let templates: Vec<Template> = outfit
             .iter()
             .map(|&g| make_template(body, shaped, g))
             .collect::<Result<_, _>>()?;
-        Ok(Self { templates, field })
+        let pelvis = shaped.joints[0].map(|x| x as f32);
+        let weights = templates
+            .iter()
+            .map(|t| garment_weights(t, &field, pelvis))
+            .collect();
+        Ok(Self { templates, weights })
     }
 
     /// The prior of one frame.
@@ -190,7 +196,7 @@ impl TemplateGuide {
         camera: &Camera,
         frame: &Frame,
     ) -> Vec<PriorCurve> {
-        template_prior(&self.templates, &self.field, body, shaped, camera, frame)
+        template_prior(&self.templates, &self.weights, body, shaped, camera, frame)
     }
 }
 

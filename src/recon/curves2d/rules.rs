@@ -22,6 +22,7 @@
 // Boundaries against a bag, scarf or belt, and a bottom against arms (hands in front), are occlusions.
 
 use super::ExtractOptions;
+use super::clean::neighbours4;
 use super::prior::PriorCurve;
 use super::skeleton::{Limb, Nearest, Skeleton, dot};
 use crate::capture::{BodyPart, LabelScheme};
@@ -333,14 +334,7 @@ fn head_skin(labels: &[u8], w: usize, h: usize, kind: &[Kind; 256], skeleton: &S
         let mut n = 0;
         while let Some(i) = stack.pop() {
             n += 1;
-            let (x, y) = (i % w, i / w);
-            let around = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < w).then(|| i + 1),
-                (y > 0).then(|| i - w),
-                (y + 1 < h).then(|| i + w),
-            ];
-            for j in around.into_iter().flatten() {
+            for j in neighbours4(i, w, h).into_iter().flatten() {
                 if !out[j] && skin(labels[j]) {
                     out[j] = true;
                     stack.push(j);
