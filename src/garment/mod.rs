@@ -9,7 +9,7 @@ pub mod template;
 pub use template::{Skin, Template, TemplateError, make_template};
 pub mod weights;
 
-pub use weights::{GarmentWeights, Hanging, garment_weights};
+pub use weights::{GarmentWeights, Hanging, garment_weights, hang_top, hangs};
 
 #[cfg(test)]
 mod tests;

@@ -13,6 +13,11 @@ pub const HANG_BELOW_PELVIS: f32 = 0.07;
 /// The pelvis's share of a tube vertex's weights at the top of the tube and at its lowest point.
 pub const PELVIS_SHARE: [f32; 2] = [0.2, 0.7];
 
+/// Canonical height where a skirt's or dress's tube starts to hang, for the subject's pelvis joint.
+pub fn hang_top(pelvis: [f32; 3]) -> f32 {
+    pelvis[1] - HANG_BELOW_PELVIS
+}
+
 /// Whether a garment type has a hanging tube.
 pub fn hangs(garment: GarmentType) -> bool {
     matches!(garment, GarmentType::Dress | GarmentType::Skirt)
@@ -33,7 +38,7 @@ impl Hanging {
         if !hangs(template.garment_type) {
             return None;
         }
-        let top = pelvis[1] - HANG_BELOW_PELVIS;
+        let top = hang_top(pelvis);
         let bottom = template.mesh.vertices.iter().map(|p| p[1]).fold(top, f32::min);
         Some(Self {
             top,
@@ -134,7 +139,7 @@ mod tests {
         let skirt = make_template(&body, &shaped, GarmentType::Skirt).unwrap();
         let w = garment_weights(&skirt, &field, pelvis);
         assert_eq!(w.len(), skirt.mesh.vertices.len());
-        let top = pelvis[1] - HANG_BELOW_PELVIS;
+        let top = hang_top(pelvis);
         let lowest = skirt
             .mesh
             .vertices

@@ -224,6 +224,7 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
                     std::slice::from_ref(template),
                     &fitted(fit, template.garment_type, i),
                     check.skin,
+                    check.shaped.joints[0].map(|x| x as f32),
                 )
                 .swap_remove(0);
                 let v = check.ious(&trial)[g];
@@ -272,7 +273,7 @@ pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
 
 /// Which code wrote a checkpoint: a stage restores only its own version's work, so a re-run after an
 /// upgrade (or into an old output folder) fits again. Bump the suffix when a stage's output changes.
-const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-2");
+const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-3");
 
 #[derive(Serialize, Deserialize)]
 struct SavedTemplate {

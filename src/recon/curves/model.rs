@@ -57,6 +57,13 @@ impl Curve3d {
         }
     }
 
+    /// Mean of the curve's points.
+    pub fn centroid(&self) -> [f64; 3] {
+        let pts = self.points();
+        let n = pts.len().max(1) as f64;
+        [0, 1, 2].map(|k| pts.iter().map(|p| p[k]).sum::<f64>() / n)
+    }
+
     pub fn len(&self) -> usize {
         self.dirs.len()
     }

@@ -8,7 +8,7 @@ use super::fit::{CurveObservation, FitLosses, FitOptions, Keyframe, fit_nonrigid
 use super::model::{CURVE_POINTS, Curve3d, resample_closed};
 use crate::body::{BodyModel, ShapedBody, SkinningField, SkinningTransforms, WeightSource};
 use crate::camera::Camera;
-use crate::garment::{CurveName, GarmentType, GarmentWeights, Hanging, Skin, Template};
+use crate::garment::{CurveName, GarmentType, GarmentWeights, Hanging, Skin, Template, hang_top, hangs};
 use crate::geometry::PointGrid;
 use crate::geometry::laplacian::{HandleOptions, deform_with_handles};
 use crate::render::{DepthSampling, RasterOptions, point_visible_with, rasterize_many};
@@ -219,10 +219,20 @@ pub fn observe(
 /// hem pulled tight onto a leg must not drag the tube above it into the leg.
 pub const ALIGN_CLEARANCE: f32 = 0.004;
 
+/// Half-height of the band of a skirt's or dress's vertices held in place at the top of its hanging
+/// tube during alignment (metres).
+pub const HANG_ANCHOR_BAND: f32 = 0.01;
+
 /// Moves each template so its curve loops land on the curves (Laplacian handle deformation), then out
 /// of the `skin`. A loop with no curve in `curves` moves with the rest of the mesh; a template with none
-/// stays as it is.
-pub fn align_templates(templates: &[Template], curves: &[Curve3d], skin: &Skin) -> Vec<Template> {
+/// stays as it is. A skirt or dress stays where it rests on the hips (the subject's `pelvis` joint sets
+/// the height, canonical).
+pub fn align_templates(
+    templates: &[Template],
+    curves: &[Curve3d],
+    skin: &Skin,
+    pelvis: [f32; 3],
+) -> Vec<Template> {
     templates
         .par_iter()
         .map(|t| {
@@ -258,6 +268,20 @@ pub fn align_templates(templates: &[Template], curves: &[Curve3d], skin: &Skin) 
             }
             if handles.is_empty() {
                 return t.clone();
+            }
+            if hangs(t.garment_type) {
+                // Cloth above the tube lies on the body, so a longer or shorter hem stretches only the
+                // hanging part; a free solve would slide the hips down the thighs.
+                let top = hang_top(pelvis);
+                let mut is_handle = vec![false; t.mesh.vertices.len()];
+                for &(v, _) in &handles {
+                    is_handle[v as usize] = true;
+                }
+                for (v, p) in t.mesh.vertices.iter().enumerate() {
+                    if !is_handle[v] && (p[1] - top).abs() <= HANG_ANCHOR_BAND {
+                        handles.push((v as u32, *p));
+                    }
+                }
             }
             let deformed = deform_with_handles(&t.mesh, &handles, &HandleOptions::default());
             let mut out = t.clone();
@@ -330,6 +354,18 @@ fn surface_samples(t: &Template) -> PointGrid {
     PointGrid::new(&pts, None)
 }
 
+/// Keeps a skirt's or dress's hem centred where its template has it across the floor plane (x, z): at
+/// rest, hanging cloth falls plumb below the hips. The fits see only the posed hem, which swings in
+/// motion and is poorly placed in depth by one view at a time; its length and outline they may change.
+fn plumb_hem(curve: &mut Curve3d, initial: &Curve3d) {
+    if !(hangs(curve.garment) && curve.name == CurveName::BottomCurve) {
+        return;
+    }
+    let (now, then) = (curve.centroid(), initial.centroid());
+    curve.center[0] += then[0] - now[0];
+    curve.center[2] += then[2] - now[2];
+}
+
 /// Runs the rigid and non-rigid curve fits and the alignment. `progress(fraction, losses)` is called as
 /// curves finish; `cancelled()` stops early (the caller turns that into a cancelled run).
 pub fn fit_curves(
@@ -363,13 +399,14 @@ pub fn fit_curves(
             cancelled,
         );
         curves[i].apply_rigid(&rigid);
+        plumb_hem(&mut curves[i], &initial[i]);
         rigid_losses.push(losses);
         progress(
             (i + 1) as f64 / total,
             &[(format!("{}_rigid_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    let aligned = align_templates(templates, &curves, ctx.skin);
+    let aligned = align_templates(templates, &curves, ctx.skin, pelvis);
     let keyframes = observe(ctx, &curves, &aligned, frames, &outfit, &hanging);
     let surfaces: Vec<PointGrid> = aligned.iter().map(surface_samples).collect();
     let mut nonrigid_losses = Vec::with_capacity(curves.len());
@@ -387,6 +424,7 @@ pub fn fit_curves(
             options,
             cancelled,
         );
+        plumb_hem(&mut curves[i], &initial[i]);
         nonrigid_losses.push(losses);
         progress(
             (n + i + 1) as f64 / total,
@@ -428,7 +466,7 @@ pub fn fit_curves(
         .map(|(c, _)| c.clone())
         .collect();
     CurveFit {
-        templates: align_templates(templates, &observed, ctx.skin),
+        templates: align_templates(templates, &observed, ctx.skin, pelvis),
         curves,
         per_curve,
     }
@@ -453,4 +491,106 @@ pub fn mean_distance_to_loop(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 /// A closed loop resampled to `n` points, as f64 (for error measures against true curves).
 pub fn loop_points(points: &[[f32; 3]], n: usize) -> Vec<[f64; 3]> {
     resample_closed(points, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::garment::make_template;
+
+    fn moved(c: &Curve3d, by: [f64; 3]) -> Curve3d {
+        let mut out = c.clone();
+        for k in 0..3 {
+            out.center[k] += by[k];
+        }
+        out
+    }
+
+    #[test]
+    fn a_longer_dress_stretches_below_the_hips_only() {
+        let body = BodyModel::embedded().unwrap();
+        let shaped = body.shaped(&[]).unwrap();
+        let skin = Skin::new(&shaped.vertices, &body.faces);
+        let pelvis = shaped.joints[0].map(|x| x as f32);
+        let dress = make_template(&body, &shaped, GarmentType::Dress).unwrap();
+        let curves: Vec<Curve3d> = curves_from_templates(std::slice::from_ref(&dress))
+            .iter()
+            .map(|c| {
+                if c.name == CurveName::BottomCurve {
+                    moved(c, [0.0, -0.08, 0.0])
+                } else {
+                    c.clone()
+                }
+            })
+            .collect();
+        let aligned = align_templates(std::slice::from_ref(&dress), &curves, &skin, pelvis).swap_remove(0);
+        let top = hang_top(pelvis);
+        let hem_y = dress
+            .mesh
+            .vertices
+            .iter()
+            .map(|p| p[1])
+            .fold(f32::INFINITY, f32::min);
+        let shift = |v: usize| -> f32 {
+            let (a, b) = (dress.mesh.vertices[v], aligned.mesh.vertices[v]);
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        let mean_shift = |lo: f32, hi: f32| -> f32 {
+            let vs: Vec<usize> = (0..dress.mesh.vertices.len())
+                .filter(|&v| (lo..=hi).contains(&dress.mesh.vertices[v][1]))
+                .collect();
+            assert!(vs.len() > 10, "band {lo}..{hi} has {} vertices", vs.len());
+            vs.iter().map(|&v| shift(v)).sum::<f32>() / vs.len() as f32
+        };
+        // The hem lands 8 cm lower; the hips, where the tube starts to hang, stay; halfway between them
+        // the tube has stretched part of the way.
+        let hem = &dress
+            .curves
+            .iter()
+            .find(|(n, _)| *n == CurveName::BottomCurve)
+            .unwrap()
+            .1;
+        let hem_shift = hem.iter().map(|&v| shift(v as usize)).sum::<f32>() / hem.len() as f32;
+        assert!((hem_shift - 0.08).abs() < 0.005, "hem moved {hem_shift}");
+        let hips = mean_shift(top - HANG_ANCHOR_BAND, top + HANG_ANCHOR_BAND);
+        assert!(hips < 0.002, "hips moved {hips}");
+        let mid = 0.5 * (top + hem_y);
+        let halfway = mean_shift(mid - 0.02, mid + 0.02);
+        assert!(halfway > 0.02 && halfway < 0.06, "halfway moved {halfway}");
+        // Above the hips the bodice follows neither the hem nor the anchors' pull.
+        let bodice = mean_shift(top + 0.1, top + 0.3);
+        assert!(bodice < 0.005, "bodice moved {bodice}");
+    }
+
+    #[test]
+    fn a_hanging_hem_stays_plumb_below_the_hips_and_other_curves_move_freely() {
+        let body = BodyModel::embedded().unwrap();
+        let shaped = body.shaped(&[]).unwrap();
+        let templates: Vec<Template> = [GarmentType::Skirt, GarmentType::LongPants]
+            .iter()
+            .map(|&g| make_template(&body, &shaped, g).unwrap())
+            .collect();
+        let by = [0.03, -0.05, -0.06];
+        for initial in curves_from_templates(&templates) {
+            let mut fitted = moved(&initial, by);
+            plumb_hem(&mut fitted, &initial);
+            let (was, now) = (initial.centroid(), fitted.centroid());
+            let expected = if initial.garment == GarmentType::Skirt && initial.name == CurveName::BottomCurve
+            {
+                [0.0, by[1], 0.0]
+            } else {
+                by
+            };
+            for k in 0..3 {
+                assert!(
+                    (now[k] - was[k] - expected[k]).abs() < 1e-9,
+                    "{} {}: axis {k} moved {} not {}",
+                    initial.garment,
+                    initial.name,
+                    now[k] - was[k],
+                    expected[k]
+                );
+            }
+        }
+    }
 }
