@@ -22,6 +22,9 @@ r = json.load(open(sys.argv[1]))
 for g in r["garments"]:
     iou = g.get("iou_mean")
     print(f'{sys.argv[2]:<36} {sys.argv[3]:<7} {sys.argv[4]:<5} {g["name"]:<20} {g["cd_cm_mean"]:8.3f} {g["ccv_cm_diff"]:8.3f} {g["accel_cm_result"]:8.3f} {iou if iou is None else round(iou,3)!s:>8}')
+for c in r.get("curves", []):
+    posed = c.get("posed_cm")
+    print(f'{"":<50} curve {c["garment"] + " " + c["curve"]:<31} canonical {c["error_cm"]:6.2f}  posed {"-" if posed is None else f"{posed:6.2f}"}')
 PY
     done
   done

@@ -1,5 +1,5 @@
-//! Feature-curve error against ground truth: the mean distance between a result's canonical 3D curves and
-//! the true ones (point to closed polyline, both directions, in cm), read from curves.json files.
+//! Feature-curve error against ground truth: the mean distance between a result's 3D curves and the true
+//! ones (point to closed polyline, both directions, in cm), canonical and posed, read from curves.json files.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -34,6 +34,11 @@ pub struct CurveError {
     pub truth_to_result_cm: f64,
     /// The mean of both.
     pub error_cm: f64,
+    /// The same both-ways mean between the posed loops, averaged over the evaluated frames that both
+    /// files carry. Unlike the canonical error, it does not depend on the result's body shape being
+    /// the true one: a wrong shape moves the canonical space, not where the cloth ends up.
+    #[serde(default)]
+    pub posed_cm: Option<f64>,
 }
 
 pub fn read_curves(path: &Path) -> Result<CurvesFile, MetricsError> {
@@ -76,8 +81,14 @@ pub fn mean_distance_to_loop(a: &[[f32; 3]], b: &[[f32; 3]]) -> Option<f64> {
     Some(a.iter().map(|p| dist(f(*p))).sum::<f64>() / a.len() as f64)
 }
 
-/// Errors of every curve present in both files (garment and curve names must match).
-pub fn curve_errors(result: &CurvesFile, truth: &CurvesFile) -> Vec<CurveError> {
+/// Both-ways mean distance between two loops, metres.
+fn both_ways(a: &[[f32; 3]], b: &[[f32; 3]]) -> Option<(f64, f64)> {
+    Some((mean_distance_to_loop(a, b)?, mean_distance_to_loop(b, a)?))
+}
+
+/// Errors of every curve present in both files (garment and curve names must match); the posed error
+/// over `frames`.
+pub fn curve_errors(result: &CurvesFile, truth: &CurvesFile, frames: &[usize]) -> Vec<CurveError> {
     let mut out = Vec::new();
     for (garment, curves) in &result.garments {
         let Some(true_curves) = truth.garments.get(garment) else {
@@ -85,18 +96,21 @@ pub fn curve_errors(result: &CurvesFile, truth: &CurvesFile) -> Vec<CurveError> 
         };
         for (curve, entry) in curves {
             let Some(t) = true_curves.get(curve) else { continue };
-            let (Some(a), Some(b)) = (
-                mean_distance_to_loop(&entry.canonical, &t.canonical),
-                mean_distance_to_loop(&t.canonical, &entry.canonical),
-            ) else {
+            let Some((a, b)) = both_ways(&entry.canonical, &t.canonical) else {
                 continue;
             };
+            let posed: Vec<f64> = frames
+                .iter()
+                .filter_map(|&f| both_ways(entry.frames.get(f)?, t.frames.get(f)?))
+                .map(|(a, b)| (a + b) * 50.0)
+                .collect();
             out.push(CurveError {
                 garment: garment.clone(),
                 curve: curve.clone(),
                 result_to_truth_cm: a * 100.0,
                 truth_to_result_cm: b * 100.0,
                 error_cm: (a + b) * 50.0,
+                posed_cm: (!posed.is_empty()).then(|| posed.iter().sum::<f64>() / posed.len() as f64),
             });
         }
     }
@@ -124,20 +138,27 @@ mod tests {
             "bottom_curve".into(),
             CurveEntry {
                 canonical: circle(0.3, -0.51, 100),
-                frames: vec![],
+                // Posed: 2 cm off in frame 0, 4 cm in frame 1.
+                frames: vec![circle(0.3, -0.52, 100), circle(0.3, -0.54, 100)],
             },
         );
         t.garments.entry("skirt".into()).or_default().insert(
             "bottom_curve".into(),
             CurveEntry {
                 canonical: circle(0.3, -0.5, 400),
-                frames: vec![],
+                frames: vec![circle(0.3, -0.5, 400); 2],
             },
         );
-        let e = curve_errors(&a, &t);
+        let e = curve_errors(&a, &t, &[0, 1]);
         assert_eq!(e.len(), 1);
         assert!((e[0].error_cm - 1.0).abs() < 1e-3, "{e:?}");
-        let same = curve_errors(&t, &t);
-        assert!(same[0].error_cm < 1e-6);
+        let posed = e[0].posed_cm.unwrap();
+        assert!((posed - 3.0).abs() < 1e-3, "{e:?}");
+        assert!((curve_errors(&a, &t, &[1])[0].posed_cm.unwrap() - 4.0).abs() < 1e-3);
+        // Frames a file does not carry are left out, and none at all gives no posed error.
+        assert!((curve_errors(&a, &t, &[0, 7])[0].posed_cm.unwrap() - 2.0).abs() < 1e-3);
+        assert_eq!(curve_errors(&a, &t, &[7])[0].posed_cm, None);
+        let same = curve_errors(&t, &t, &[0, 1]);
+        assert!(same[0].error_cm < 1e-6 && same[0].posed_cm.unwrap() < 1e-6);
     }
 }

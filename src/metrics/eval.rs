@@ -176,9 +176,19 @@ impl EvalReport {
             s.push('\n');
         }
         if !self.curves.is_empty() {
-            let _ = writeln!(s, "feature curves (canonical, mean distance both ways, cm):");
+            let _ = writeln!(
+                s,
+                "feature curves (mean distance both ways, cm):   canonical      posed"
+            );
             for c in &self.curves {
-                let _ = writeln!(s, "  {:<20} {:<14} {:>8.3}", c.garment, c.curve, c.error_cm);
+                let _ = writeln!(
+                    s,
+                    "  {:<20} {:<14} {:>20.3} {:>10}",
+                    c.garment,
+                    c.curve,
+                    c.error_cm,
+                    cell(c.posed_cm)
+                );
             }
         }
         s
@@ -598,6 +608,7 @@ pub fn eval(
         super::curves::curve_errors(
             &super::curves::read_curves(&result_curves)?,
             &super::curves::read_curves(&truth_curves)?,
+            &evaluated,
         )
     } else {
         Vec::new()
