@@ -33,6 +33,8 @@ for _ in $(seq 1 100); do
 done
 if [ -z "$BASE" ]; then echo "server did not start:"; cat "$WORK/stderr"; exit 1; fi
 
+# One worker: with two threads, hypothesis can build ASTs concurrently, and CPython 3.11 then fails
+# at random with "AST constructor recursion depth mismatch" (a race in the interpreter, not the API).
 # Run from the temp folder: schemathesis keeps a cache in its working directory, which stays out of the repo.
 ROOT=$(pwd)
 cd "$WORK"
@@ -40,6 +42,6 @@ cd "$WORK"
     --header "Authorization: Bearer st-key" \
     --checks all \
     --max-examples "${ST_MAX_EXAMPLES:-40}" \
-    --workers 2 \
+    --workers 1 \
     --seed 1 \
     --no-color
