@@ -273,7 +273,7 @@ pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
 
 /// Which code wrote a checkpoint: a stage restores only its own version's work, so a re-run after an
 /// upgrade (or into an old output folder) fits again. Bump the suffix when a stage's output changes.
-const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-3");
+const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-4");
 
 #[derive(Serialize, Deserialize)]
 struct SavedTemplate {

@@ -170,6 +170,7 @@ mod tests {
     fn edge(corners: [u32; 2], mid: [f32; 2], background: bool) -> Edge {
         Edge {
             curve: CurveName::Neck,
+            garment: crate::garment::GarmentType::LongSleeveUpper,
             background,
             free: false,
             corners,

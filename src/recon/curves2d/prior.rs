@@ -11,6 +11,7 @@ use crate::body::{BodyModel, NUM_JOINTS, ShapedBody, SkinningField};
 use crate::camera::Camera;
 use crate::capture::Frame;
 use crate::garment::{CurveName, GarmentType, Template, TemplateError, garment_weights, make_template};
+use crate::render::{DepthSampling, MeshView, RasterOptions, point_visible_with, rasterize_many};
 
 /// One template curve loop in a frame's pixels, closed (its last point joins its first).
 #[derive(Debug, Clone, PartialEq)]
@@ -18,6 +19,8 @@ pub struct PriorCurve {
     pub garment: GarmentType,
     pub curve: CurveName,
     pub points: Vec<[f32; 2]>,
+    /// Per point: not hidden in the frame by the posed templates or body in front of it.
+    pub visible: Vec<bool>,
     /// Bounding box of the points, for a quick reject: min x, min y, max x, max y.
     bounds: [f32; 4],
 }
@@ -37,9 +40,36 @@ impl PriorCurve {
         Self {
             garment,
             curve,
+            visible: vec![true; points.len()],
             points,
             bounds,
         }
+    }
+
+    /// The loop with per-point visibility (one flag per point; a wrong count leaves all visible).
+    pub fn with_visibility(mut self, visible: Vec<bool>) -> Self {
+        if visible.len() == self.points.len() {
+            self.visible = visible;
+        }
+        self
+    }
+
+    /// Whether the loop passes within `reach` of p only where it is hidden: the curve is behind
+    /// something there, and a label boundary at p is something else's outline. (A hem seen edge-on
+    /// projects its hidden back half next to its visible front, so any visible stretch nearby keeps p.)
+    pub fn hidden_near(&self, p: [f32; 2], reach: f32) -> bool {
+        let n = self.points.len();
+        let mut near = false;
+        for i in 0..n {
+            let j = (i + 1) % n;
+            if closest_on_segment(p, self.points[i], self.points[j]).1 <= reach {
+                if self.visible[i] || self.visible[j] {
+                    return false;
+                }
+                near = true;
+            }
+        }
+        near
     }
 
     /// The nearest point of the closed loop to p, and its distance.
@@ -57,6 +87,7 @@ impl PriorCurve {
             garment: self.garment,
             curve: self.curve,
             points: self.points.iter().map(|p| [p[0] + d[0], p[1] + d[1]]).collect(),
+            visible: self.visible.clone(),
             bounds: [b[0] + d[0], b[1] + d[1], b[2] + d[0], b[3] + d[1]],
         }
     }
@@ -130,9 +161,15 @@ fn closest_on_segment(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> ([f32; 2], f32) 
     (q, ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
 }
 
+/// A prior point counts as hidden when something in front of it is nearer the camera by more than this
+/// (metres): only clear occlusions (a shoulder before a neckline seen from below, an arm before a
+/// cuff), not the template's own surface around its rim, nor a loose fit.
+pub const PRIOR_OCCLUSION_TOLERANCE: f32 = 0.03;
+
 /// The templates' curve loops in one frame: skinned with the frame's pose and the templates' own vertex
-/// `weights` (as the pipeline poses the garments), projected by `camera`. A loop with any point behind
-/// the camera is left out (it would fold across the image).
+/// `weights` (as the pipeline poses the garments), projected by `camera`, each point marked hidden where
+/// the posed templates or body cover it. A loop with any point behind the camera is left out (it would
+/// fold across the image).
 pub fn template_prior(
     templates: &[Template],
     weights: &[Vec<[f32; NUM_JOINTS]>],
@@ -142,20 +179,61 @@ pub fn template_prior(
     frame: &Frame,
 ) -> Vec<PriorCurve> {
     let (_, skinning, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
-    let mut out = Vec::new();
-    for (t, w) in templates.iter().zip(weights) {
-        for (name, lp) in &t.curves {
-            let pts: Option<Vec<[f32; 2]>> = lp
+    let project = |p: [f32; 3], w: &[f32; NUM_JOINTS]| -> [f32; 3] {
+        let ([u, v], z) = camera.project_with_depth(skinning.apply(w, p));
+        [u, v, z]
+    };
+    let screens: Vec<Vec<[f32; 3]>> = templates
+        .iter()
+        .zip(weights)
+        .map(|(t, w)| {
+            t.mesh
+                .vertices
                 .iter()
-                .filter_map(|&v| Some((*t.mesh.vertices.get(v as usize)?, w.get(v as usize)?)))
-                .map(|(p, w)| {
-                    let (uv, z) = camera.project_with_depth(skinning.apply(w, p));
-                    (z > 0.0 && uv[0].is_finite() && uv[1].is_finite()).then_some(uv)
+                .zip(w)
+                .map(|(p, w)| project(*p, w))
+                .collect()
+        })
+        .collect();
+    let body_screen: Vec<[f32; 3]> = shaped
+        .vertices
+        .iter()
+        .zip(&body.weights)
+        .map(|(p, w)| project(*p, w))
+        .collect();
+    let mut meshes: Vec<MeshView> = screens
+        .iter()
+        .zip(templates)
+        .map(|(s, t)| (s.as_slice(), t.mesh.faces.as_slice()))
+        .collect();
+    meshes.push((body_screen.as_slice(), body.faces.as_slice()));
+    let options = RasterOptions {
+        parallel: false,
+        ..Default::default()
+    };
+    let (w, h) = (frame.parsing.width() as usize, frame.parsing.height() as usize);
+    let raster = rasterize_many(&meshes, w, h, &options).ok();
+    let mut out = Vec::new();
+    for (t, screen) in templates.iter().zip(&screens) {
+        for (name, lp) in &t.curves {
+            let pts: Option<Vec<[f32; 3]>> = lp
+                .iter()
+                .filter_map(|&v| screen.get(v as usize).copied())
+                .map(|s| (s[2] > 0.0 && s[0].is_finite() && s[1].is_finite()).then_some(s))
+                .collect();
+            let Some(pts) = pts.filter(|p| p.len() >= 3) else {
+                continue;
+            };
+            let visible = pts
+                .iter()
+                .map(|&s| {
+                    raster.as_ref().is_none_or(|r| {
+                        point_visible_with(r, s, PRIOR_OCCLUSION_TOLERANCE, DepthSampling::Nearest)
+                    })
                 })
                 .collect();
-            if let Some(pts) = pts.filter(|p| p.len() >= 3) {
-                out.push(PriorCurve::new(t.garment_type, *name, pts));
-            }
+            let uv = pts.iter().map(|s| [s[0], s[1]]).collect();
+            out.push(PriorCurve::new(t.garment_type, *name, uv).with_visibility(visible));
         }
     }
     out
@@ -216,6 +294,73 @@ mod tests {
         assert!((sq.distance_within([5.0, 4.0], 5.0) - 4.0).abs() < 1e-6);
         assert!(sq.distance_within([30.0, 5.0], 5.0).is_infinite());
         assert!((sq.distance_within([13.0, 14.0], 10.0) - 5.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_point_is_hidden_only_where_every_nearby_stretch_is() {
+        // A flat ellipse as a hem seen nearly edge-on: the back half (y < 80) hidden, 4 px from the front.
+        let n = 64;
+        let points: Vec<[f32; 2]> = (0..n)
+            .map(|i| {
+                let a = i as f32 / n as f32 * std::f32::consts::TAU;
+                [100.0 + 40.0 * a.cos(), 80.0 + 2.0 * a.sin()]
+            })
+            .collect();
+        let visible: Vec<bool> = points.iter().map(|p| p[1] >= 80.0).collect();
+        let hem =
+            PriorCurve::new(GarmentType::Skirt, CurveName::BottomCurve, points).with_visibility(visible);
+        // On the back half, but the front half is within reach: kept.
+        assert!(!hem.hidden_near([100.0, 78.0], 6.0));
+        // Within reach of the back half only: hidden.
+        assert!(hem.hidden_near([100.0, 74.0], 5.0));
+        // Near nothing: not hidden (the prior says nothing there).
+        assert!(!hem.hidden_near([100.0, 40.0], 5.0));
+        // Shifting keeps the flags with their points.
+        assert!(hem.shifted([0.0, 10.0]).hidden_near([100.0, 84.0], 5.0));
+        // A wrong count of flags leaves the loop visible.
+        let unflagged = hem.clone().with_visibility(vec![false; 3]);
+        assert_eq!(unflagged.visible, hem.visible);
+    }
+
+    #[test]
+    fn the_back_of_a_neckline_is_hidden_by_the_neck_in_a_front_view() {
+        let body = BodyModel::embedded().unwrap();
+        let shaped = body.shaped(&[]).unwrap();
+        let guide = TemplateGuide::new(&body, &shaped, &[GarmentType::LongSleeveUpper]).unwrap();
+        let camera = Camera::identity(600.0, 600.0, 128.0, 128.0);
+        let mut pose = [0.0f32; 72];
+        // Upright in OpenCV axes (y down), facing the camera.
+        pose[0] = std::f32::consts::PI;
+        let frame = Frame {
+            index: 0,
+            image: image::RgbImage::new(256, 256),
+            parsing: image::GrayImage::new(256, 256),
+            mask: None,
+            pose,
+            trans: [0.0, 0.3, 3.0],
+            curve_labels: Vec::new(),
+        };
+        let prior = guide.prior(&body, &shaped, &camera, &frame);
+        let neck = prior.iter().find(|c| c.curve == CurveName::Neck).unwrap();
+        // Which neck vertices face the camera: their canonical z (the body faces +z).
+        let t = &guide.templates[0];
+        let lp = &t.curves.iter().find(|(n, _)| *n == CurveName::Neck).unwrap().1;
+        let rim: Vec<[f32; 3]> = lp.iter().map(|&v| t.mesh.vertices[v as usize]).collect();
+        let mid = rim.iter().map(|p| p[2]).sum::<f32>() / rim.len() as f32;
+        let half_width = rim.iter().map(|p| p[0].abs()).fold(0.0, f32::max);
+        let (mut front, mut back) = ((0, 0), (0, 0));
+        // The middle half of the rim's width: its sides show beside the neck.
+        for (p, v) in rim.iter().zip(&neck.visible) {
+            if p[0].abs() > 0.5 * half_width {
+                continue;
+            }
+            let side = if p[2] > mid { &mut front } else { &mut back };
+            side.0 += *v as usize;
+            side.1 += 1;
+        }
+        assert!(front.1 > 5 && back.1 > 5, "{front:?} {back:?}");
+        assert!(front.0 as f32 >= 0.9 * front.1 as f32, "front seen {front:?}");
+        assert!(back.0 as f32 <= 0.1 * back.1 as f32, "back seen {back:?}");
     }
 
     #[test]

@@ -19,6 +19,9 @@
 // - Against the background or skin where no rule above names it: the garment's nearest projected
 //   template curve within reach (prior.rs, registered to the pieces the rules named), a background
 //   piece again only as a continuation of a piece against another label.
+// - Last, a crack is dropped when its garment's registered template curve passes within reach of it
+//   only where the posed templates or body hide that curve: it is the outline of what hides it (a
+//   shoulder seen from below before the neckline), not the curve. Hanging hems are exempt.
 // Boundaries against a bag, scarf or belt, and a bottom against arms (hands in front), are occlusions.
 
 use super::ExtractOptions;
@@ -26,13 +29,15 @@ use super::clean::neighbours4;
 use super::prior::PriorCurve;
 use super::skeleton::{Limb, Nearest, Skeleton, dot};
 use crate::capture::{BodyPart, LabelScheme};
-use crate::garment::{CurveName, GarmentType};
+use crate::garment::{CurveName, GarmentType, hangs};
 
 /// One boundary crack of a curve: the corners it joins (index y * (w + 1) + x of the corner at
 /// pixel coordinates (x - 0.5, y - 0.5)), its midpoint, and whether the far side is background.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Edge {
     pub curve: CurveName,
+    /// The garment whose label is on this side of the crack.
+    pub garment: GarmentType,
     pub background: bool,
     /// Background pieces of this curve may stand alone (a hanging hem).
     pub free: bool,
@@ -447,6 +452,7 @@ pub(crate) fn boundary_edges(
                     && matches!(g, GarmentType::Skirt | GarmentType::Dress);
                 edges.push(Edge {
                     curve,
+                    garment: g,
                     background,
                     free,
                     corners,
@@ -495,6 +501,7 @@ pub(crate) fn boundary_edges(
         if let Some(curve) = from_prior(&ctx, g, mid, &|| ctx.normal(mid, set)) {
             edges.push(Edge {
                 curve,
+                garment: g,
                 background,
                 free: false,
                 corners,
@@ -502,5 +509,15 @@ pub(crate) fn boundary_edges(
             });
         }
     }
+    // A crack beside a stretch of its own garment's curve that the posed templates hide is the outline
+    // of whatever hides it (a shoulder's top seen from below, not the neckline behind it). Not for a
+    // hanging hem: the posed template tube hangs only roughly, and the knees poke through its front.
+    edges.retain(|e| {
+        hangs(e.garment) && e.curve == CurveName::BottomCurve
+            || !ctx
+                .prior
+                .iter()
+                .any(|c| c.garment == e.garment && c.curve == e.curve && c.hidden_near(e.mid, reach))
+    });
     edges
 }
