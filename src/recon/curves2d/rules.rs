@@ -447,9 +447,7 @@ pub(crate) fn boundary_edges(
                 pending.push((g, corners, mid, other == Kind::Background));
             }
             if let Some((curve, background)) = named {
-                let free = background
-                    && curve == CurveName::BottomCurve
-                    && matches!(g, GarmentType::Skirt | GarmentType::Dress);
+                let free = background && curve == CurveName::BottomCurve && hangs(g);
                 edges.push(Edge {
                     curve,
                     garment: g,
