@@ -19,8 +19,8 @@ pub struct PriorCurve {
     pub garment: GarmentType,
     pub curve: CurveName,
     pub points: Vec<[f32; 2]>,
-    /// Per point: not hidden in the frame by the posed templates or body in front of it.
-    pub visible: Vec<bool>,
+    /// Per point: not hidden in the frame by the posed templates or body.
+    visible: Vec<bool>,
     /// Bounding box of the points, for a quick reject: min x, min y, max x, max y.
     bounds: [f32; 4],
 }
@@ -54,6 +54,11 @@ impl PriorCurve {
         self
     }
 
+    /// Per point: not hidden in the frame by the posed templates or body in front of it.
+    pub fn visible(&self) -> &[bool] {
+        &self.visible
+    }
+
     /// Whether the loop passes within `reach` of p only where it is hidden: the curve is behind
     /// something there, and a label boundary at p is something else's outline. (A hem seen edge-on
     /// projects its hidden back half next to its visible front, so any visible stretch nearby keeps p.)
@@ -63,7 +68,9 @@ impl PriorCurve {
         for i in 0..n {
             let j = (i + 1) % n;
             if closest_on_segment(p, self.points[i], self.points[j]).1 <= reach {
-                if self.visible[i] || self.visible[j] {
+                // A point without a flag (points edited after the fact) counts as seen.
+                let seen = |k: usize| self.visible.get(k).copied().unwrap_or(true);
+                if seen(i) || seen(j) {
                     return false;
                 }
                 near = true;
