@@ -94,6 +94,13 @@ pub struct ShapedBody {
     pub joints: [[f64; 3]; NUM_JOINTS],
 }
 
+impl ShapedBody {
+    /// The pelvis (root) joint in canonical space: where skirts and dresses hang from.
+    pub fn pelvis(&self) -> [f32; 3] {
+        self.joints[0].map(|x| x as f32)
+    }
+}
+
 /// The body in one frame's pose.
 #[derive(Debug, Clone)]
 pub struct PosedBody {
@@ -123,6 +130,15 @@ impl SkinningTransforms {
             m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7],
             m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11],
         ]
+    }
+
+    /// `apply` to every point with its own weights (row i of `weights` for point i).
+    pub fn apply_all(&self, points: &[[f32; 3]], weights: &[[f32; NUM_JOINTS]]) -> Vec<[f32; 3]> {
+        points
+            .iter()
+            .zip(weights)
+            .map(|(p, w)| self.apply(w, *p))
+            .collect()
     }
 
     /// The weighted sum of joint transforms (skipping zero weights, which most are).

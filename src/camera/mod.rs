@@ -271,6 +271,12 @@ impl Camera {
         (self.pixel_of(c), c[2] as f32)
     }
 
+    /// `project_with_depth` as one screen-space point [u, v, depth], the rasterizer's input.
+    pub fn screen(&self, p_world: [f32; 3]) -> [f32; 3] {
+        let ([u, v], z) = self.project_with_depth(p_world);
+        [u, v, z]
+    }
+
     fn pixel_of(&self, c: [f64; 3]) -> [f32; 2] {
         [
             (self.cx + self.fx * c[0] / c[2]) as f32,

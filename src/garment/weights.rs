@@ -134,7 +134,7 @@ mod tests {
             skinning::DEFAULT_RESOLUTION,
             skinning::DEFAULT_MARGIN,
         );
-        let pelvis = shaped.joints[0].map(|x| x as f32);
+        let pelvis = shaped.pelvis();
         let centre = field.weights_at(pelvis);
         let skirt = make_template(&body, &shaped, GarmentType::Skirt).unwrap();
         let w = garment_weights(&skirt, &field, pelvis);

@@ -34,8 +34,7 @@ impl MaskSource for CaptureMasks<'_> {
     }
 
     fn project(&self, _frame: usize, point: [f32; 3]) -> [f32; 3] {
-        let ([u, v], z) = self.capture.camera.project_with_depth(point);
-        [u, v, z]
+        self.capture.camera.screen(point)
     }
 
     fn label_mask(&self, frame: usize, garment: &str) -> Option<Vec<bool>> {

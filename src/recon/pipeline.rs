@@ -147,15 +147,12 @@ fn pose_frame(
     frame: &crate::capture::Frame,
 ) -> (Vec<Positions>, Positions) {
     let (_, skin, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
-    let skinned = |points: &[[f32; 3]], w: &[[f32; NUM_JOINTS]]| -> Positions {
-        points.iter().zip(w).map(|(p, w)| skin.apply(w, *p)).collect()
-    };
     let garments = templates
         .iter()
         .zip(weights)
-        .map(|(t, w)| skinned(&t.mesh.vertices, w))
+        .map(|(t, w)| skin.apply_all(&t.mesh.vertices, w))
         .collect();
-    (garments, skinned(&shaped.vertices, &body.weights))
+    (garments, skin.apply_all(&shaped.vertices, &body.weights))
 }
 
 /// Mask IoU of canonical garments skinned with the body, on a set of frames: the job's own measure of
@@ -224,7 +221,7 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
                     std::slice::from_ref(template),
                     &fitted(fit, template.garment_type, i),
                     check.skin,
-                    check.shaped.joints[0].map(|x| x as f32),
+                    check.shaped.pelvis(),
                 )
                 .swap_remove(0);
                 let v = check.ious(&trial)[g];
@@ -416,7 +413,7 @@ pub fn run(
     finish(s, &mut timings);
 
     // Alignment moves vertices, not what they hang from: every stage poses garments with these.
-    let pelvis = shaped.joints[0].map(|x| x as f32);
+    let pelvis = shaped.pelvis();
     let weights: Vec<Vec<[f32; NUM_JOINTS]>> = templates
         .iter()
         .map(|t| crate::garment::garment_weights(t, &field, pelvis))

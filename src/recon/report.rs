@@ -98,10 +98,7 @@ pub fn frame_ious(
     body_faces: &[[u32; 3]],
 ) -> Option<Vec<f64>> {
     let [w, h] = capture.image_size;
-    let project = |p: &[f32; 3]| {
-        let ([u, v], z) = capture.camera.project_with_depth(*p);
-        [u, v, z]
-    };
+    let project = |p: &[f32; 3]| capture.camera.screen(*p);
     let mut meshes: Vec<ScreenMesh> = garments
         .iter()
         .map(|(_, faces, verts)| (verts.iter().map(project).collect(), *faces))

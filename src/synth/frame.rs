@@ -172,14 +172,7 @@ pub(crate) fn render(
 ) -> Result<Rendered, RenderError> {
     let cam = scene.camera;
     let size = scene.size;
-    let project = |pts: &[[f32; 3]]| -> Vec<[f32; 3]> {
-        pts.iter()
-            .map(|&p| {
-                let ([u, v], z) = cam.project_with_depth(p);
-                [u, v, z]
-            })
-            .collect()
-    };
+    let project = |pts: &[[f32; 3]]| -> Vec<[f32; 3]> { pts.iter().map(|&p| cam.screen(p)).collect() };
     // Garments first: a tie in depth goes to the mesh submitted first, and cloth lies on the skin.
     let mut screens: Vec<Vec<[f32; 3]>> = garment_vertices.iter().map(|g| project(g)).collect();
     screens.push(project(body_vertices));

@@ -146,28 +146,18 @@ pub fn observe(
         .map(|fc| {
             let (pose, trans) = ctx.poses[fc.frame];
             let (_, skinning, _) = ctx.body.joint_transforms(&ctx.shaped.joints, &pose, trans);
-            let project = |p: [f32; 3]| {
-                let ([u, v], z) = ctx.camera.project_with_depth(p);
-                [u, v, z]
+            let screen = |points: &[[f32; 3]], w: &[[f32; 24]]| -> Vec<[f32; 3]> {
+                skinning
+                    .apply_all(points, w)
+                    .into_iter()
+                    .map(|p| ctx.camera.screen(p))
+                    .collect()
             };
-            let body_screen: Vec<[f32; 3]> = ctx
-                .shaped
-                .vertices
-                .iter()
-                .zip(&ctx.body.weights)
-                .map(|(p, wt)| project(skinning.apply(wt, *p)))
-                .collect();
+            let body_screen = screen(&ctx.shaped.vertices, &ctx.body.weights);
             let garment_screen: Vec<Vec<[f32; 3]>> = templates
                 .iter()
                 .zip(&template_weights)
-                .map(|(t, wt)| {
-                    t.mesh
-                        .vertices
-                        .iter()
-                        .zip(wt)
-                        .map(|(p, w)| project(skinning.apply(w, *p)))
-                        .collect()
-                })
+                .map(|(t, wt)| screen(&t.mesh.vertices, wt))
                 .collect();
             let opts = RasterOptions {
                 parallel: false,
@@ -195,7 +185,7 @@ pub fn observe(
                         .iter()
                         .map(|p| {
                             let pf = p.map(|x| x as f32);
-                            let s = project(skinning.apply(&weights.weights_at(pf), pf));
+                            let s = ctx.camera.screen(skinning.apply(&weights.weights_at(pf), pf));
                             let seen = |r: &Option<crate::render::Raster>, tol: f32| {
                                 r.as_ref()
                                     .is_some_and(|r| point_visible_with(r, s, tol, DepthSampling::Nearest))
@@ -377,7 +367,7 @@ pub fn fit_curves(
     cancelled: &dyn Fn() -> bool,
 ) -> CurveFit {
     let outfit: Vec<GarmentType> = templates.iter().map(|t| t.garment_type).collect();
-    let pelvis = ctx.shaped.joints[0].map(|x| x as f32);
+    let pelvis = ctx.shaped.pelvis();
     let hanging: Vec<Option<Hanging>> = templates
         .iter()
         .map(|t| Hanging::of(t, ctx.field, pelvis))
@@ -511,7 +501,7 @@ mod tests {
         let body = BodyModel::embedded().unwrap();
         let shaped = body.shaped(&[]).unwrap();
         let skin = Skin::new(&shaped.vertices, &body.faces);
-        let pelvis = shaped.joints[0].map(|x| x as f32);
+        let pelvis = shaped.pelvis();
         let dress = make_template(&body, &shaped, GarmentType::Dress).unwrap();
         let curves: Vec<Curve3d> = curves_from_templates(std::slice::from_ref(&dress))
             .iter()

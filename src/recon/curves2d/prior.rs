@@ -63,13 +63,16 @@ impl PriorCurve {
     /// something there, and a label boundary at p is something else's outline. (A hem seen edge-on
     /// projects its hidden back half next to its visible front, so any visible stretch nearby keeps p.)
     pub fn hidden_near(&self, p: [f32; 2], reach: f32) -> bool {
+        if self.box_misses(p, reach) {
+            return false;
+        }
+        // A point without a flag (points edited after the fact) counts as seen.
+        let seen = |k: usize| self.visible.get(k).copied().unwrap_or(true);
         let n = self.points.len();
         let mut near = false;
         for i in 0..n {
             let j = (i + 1) % n;
-            if closest_on_segment(p, self.points[i], self.points[j]).1 <= reach {
-                // A point without a flag (points edited after the fact) counts as seen.
-                let seen = |k: usize| self.visible.get(k).copied().unwrap_or(true);
+            if segment_distance(p, self.points[i], self.points[j]) <= reach {
                 if seen(i) || seen(j) {
                     return false;
                 }
@@ -133,15 +136,19 @@ impl PriorCurve {
         self.shifted(shift)
     }
 
-    /// Distance from p to the closed loop, or infinity when p is farther than `reach` from its box.
-    pub fn distance_within(&self, p: [f32; 2], reach: f32) -> f32 {
+    /// Whether p is farther than `reach` from the loop's bounding box (or the loop is empty).
+    fn box_misses(&self, p: [f32; 2], reach: f32) -> bool {
         let b = self.bounds;
-        if self.points.is_empty()
+        self.points.is_empty()
             || p[0] < b[0] - reach
             || p[1] < b[1] - reach
             || p[0] > b[2] + reach
             || p[1] > b[3] + reach
-        {
+    }
+
+    /// Distance from p to the closed loop, or infinity when p is farther than `reach` from its box.
+    pub fn distance_within(&self, p: [f32; 2], reach: f32) -> f32 {
+        if self.box_misses(p, reach) {
             return f32::INFINITY;
         }
         let n = self.points.len();
@@ -186,28 +193,19 @@ pub fn template_prior(
     frame: &Frame,
 ) -> Vec<PriorCurve> {
     let (_, skinning, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
-    let project = |p: [f32; 3], w: &[f32; NUM_JOINTS]| -> [f32; 3] {
-        let ([u, v], z) = camera.project_with_depth(skinning.apply(w, p));
-        [u, v, z]
+    let screen = |points: &[[f32; 3]], w: &[[f32; NUM_JOINTS]]| -> Vec<[f32; 3]> {
+        skinning
+            .apply_all(points, w)
+            .into_iter()
+            .map(|p| camera.screen(p))
+            .collect()
     };
     let screens: Vec<Vec<[f32; 3]>> = templates
         .iter()
         .zip(weights)
-        .map(|(t, w)| {
-            t.mesh
-                .vertices
-                .iter()
-                .zip(w)
-                .map(|(p, w)| project(*p, w))
-                .collect()
-        })
+        .map(|(t, w)| screen(&t.mesh.vertices, w))
         .collect();
-    let body_screen: Vec<[f32; 3]> = shaped
-        .vertices
-        .iter()
-        .zip(&body.weights)
-        .map(|(p, w)| project(*p, w))
-        .collect();
+    let body_screen = screen(&shaped.vertices, &body.weights);
     let mut meshes: Vec<MeshView> = screens
         .iter()
         .zip(templates)
@@ -265,7 +263,7 @@ impl TemplateGuide {
             .iter()
             .map(|&g| make_template(body, shaped, g))
             .collect::<Result<_, _>>()?;
-        let pelvis = shaped.joints[0].map(|x| x as f32);
+        let pelvis = shaped.pelvis();
         let weights = templates
             .iter()
             .map(|t| garment_weights(t, &field, pelvis))
