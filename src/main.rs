@@ -252,7 +252,7 @@ fn run(cli: Cli) -> CliResult {
                 template_only: no_curves,
             };
             let progress = |e: ProgressEvent| match e {
-                ProgressEvent::StageFinished { stage, seconds } => eprintln!("  {stage}: {seconds:.2} s"),
+                ProgressEvent::StageFinished { stage, seconds, .. } => eprintln!("  {stage}: {seconds:.2} s"),
                 ProgressEvent::Warning { message } => eprintln!("  warning: {message}"),
                 _ => {}
             };

@@ -95,8 +95,8 @@ fn baseline_poses_templates_with_the_body_and_exports_them() {
             }
         })
         .collect();
-    // Blank parsing maps: no curves to fit, so the curve stage is skipped with a warning.
-    assert_eq!(stages, ["templates", "curves2d", "pose", "report"]);
+    // Blank parsing maps: no curves to fit, so the curve stage keeps the templates and says so.
+    assert_eq!(stages, ["templates", "curves2d", "curves", "pose", "report"]);
     assert!(events.iter().any(|e| matches!(e, ProgressEvent::Warning { .. })));
 
     let dir = tempfile::tempdir().unwrap();

@@ -6,11 +6,16 @@ pub mod curves;
 pub mod curves2d;
 pub mod evaluate;
 pub mod pipeline;
+pub mod preset;
 pub mod progress;
 pub mod report;
+pub mod runner;
+pub mod stages;
 
 pub use artifacts::{Artifact, ArtifactError, write_artifacts};
-pub use pipeline::{CurveTrack, Preset, ReconError, ReconOptions, ReconResult, keyframe_indices, run};
+pub use pipeline::{
+    CurveTrack, Preset, ReconError, ReconOptions, ReconResult, keyframe_indices, run, stage_names, stages,
+};
 pub use progress::{
     CancelToken, CheckpointStore, CollectProgress, DirCheckpoints, MemoryCheckpoints, NoProgress,
     ProgressEvent, ProgressSink,

@@ -12,17 +12,21 @@ use serde::Serialize;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ProgressEvent {
+    /// `overall` is the run's progress (0..1): it never decreases from one event to the next.
     StageStarted {
         stage: String,
+        overall: f64,
     },
     StageFinished {
         stage: String,
         seconds: f64,
+        overall: f64,
     },
     /// `fraction` of the stage done (0..1), with named loss values when the stage optimizes something.
     Progress {
         stage: String,
         fraction: f64,
+        overall: f64,
         losses: Vec<(String, f64)>,
     },
     Warning {

@@ -7,7 +7,7 @@ use serde_json::json;
 
 use crate::capture::CaptureError;
 use crate::jobs::JobsError;
-use crate::store::StoreError;
+use crate::store::{JobFailure, StoreError};
 
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
@@ -234,5 +234,57 @@ impl IntoResponse for ApiError {
             _ => {}
         }
         resp
+    }
+}
+
+/// A job's stored failure as the problem object its JSON and its events show.
+pub fn failure_problem(f: &JobFailure) -> serde_json::Value {
+    let (status, title) = if f.code == "worker-lost" {
+        (500, "The worker running the job stopped")
+    } else if f.retryable {
+        (500, "The job failed")
+    } else {
+        (422, "The job failed")
+    };
+    json!({
+        "type": format!("/problems/{}", f.code),
+        "title": title,
+        "status": status,
+        "detail": f.detail,
+    })
+}
+
+/// An event's data as clients see it: a stored failure under `error` becomes its problem object.
+pub fn event_data(data: &serde_json::Value) -> serde_json::Value {
+    let mut data = data.clone();
+    if let Some(err) = data.get_mut("error")
+        && let Ok(f) = JobFailure::from_stored(err.clone())
+    {
+        *err = failure_problem(&f);
+    }
+    data
+}
+
+#[cfg(test)]
+mod failure_tests {
+    use super::*;
+
+    #[test]
+    fn failures_become_problems_in_jobs_and_events() {
+        let f = JobFailure::new("job-outfit", "a dress is worn alone", false);
+        let p = failure_problem(&f);
+        assert_eq!(
+            (p["type"].as_str(), p["status"].as_u64()),
+            (Some("/problems/job-outfit"), Some(422))
+        );
+        assert_eq!(p["detail"], "a dress is worn alone");
+        let retry = JobFailure::new("job-internal", "panicked", true);
+        assert_eq!(failure_problem(&retry)["status"], 500);
+        let data = json!({ "status": "failed", "error": f.to_json() });
+        assert_eq!(event_data(&data)["error"], p);
+        assert_eq!(
+            event_data(&json!({ "status": "queued" })),
+            json!({ "status": "queued" })
+        );
     }
 }

@@ -86,7 +86,7 @@ fn sse_event(e: &EventRecord) -> Event {
         "job_id": e.job_id,
         "attempt": e.attempt,
         "kind": e.kind,
-        "data": e.data,
+        "data": super::error::event_data(&e.data),
         "created_at": rfc3339(e.created_at),
     });
     Event::default()

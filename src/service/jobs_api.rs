@@ -11,9 +11,12 @@ use super::AppState;
 use super::error::{ApiError, ApiResult};
 use super::extract::{ApiJson, ApiPath, ApiQuery, Tenant};
 use crate::garment::GarmentType;
-use crate::jobs::{JobRequest, hex};
+use crate::jobs::hex;
 use crate::recon::Preset;
-use crate::store::{CancelOutcome, CreateOutcome, JobRecord, JobStatus, NewJob, now_ms, rfc3339};
+use crate::store::{
+    CancelOutcome, CaptureRef, CreateOutcome, JobOptions, JobRecord, JobRequest, JobStatus, NewJob, now_ms,
+    rfc3339,
+};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -27,14 +30,6 @@ pub struct CreateJob {
     threads: Option<u32>,
     #[serde(default)]
     options: JobOptions,
-}
-
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct JobOptions {
-    /// Attempts before the job fails for good (1-10; the server's default when absent).
-    #[serde(default)]
-    max_attempts: Option<u32>,
 }
 
 const MAX_KEY_LEN: usize = 255;
@@ -78,14 +73,18 @@ pub async fn view(app: &AppState, job: &JobRecord) -> ApiResult<serde_json::Valu
         .map(|(s, secs)| serde_json::json!({ "stage": s, "seconds": secs }))
         .collect();
     let r = &job.request;
+    let error = match job.status {
+        JobStatus::Succeeded => None,
+        _ => job.error.as_ref().map(super::error::failure_problem),
+    };
     Ok(serde_json::json!({
         "id": job.id,
         "capture_id": job.capture_id,
         "status": job.status.as_str(),
-        "garments": r.get("garments").cloned().unwrap_or_else(|| serde_json::json!([])),
-        "preset": r.get("preset").cloned().unwrap_or_else(|| serde_json::json!("standard")),
+        "garments": r.garments,
+        "preset": r.preset,
         "threads": job.threads,
-        "options": r.get("options").cloned().unwrap_or_else(|| serde_json::json!({})),
+        "options": r.options,
         "stage": job.stage,
         "progress": if job.status == JobStatus::Succeeded { 1.0 } else { job.progress },
         "queue_position": queue_position,
@@ -93,7 +92,7 @@ pub async fn view(app: &AppState, job: &JobRecord) -> ApiResult<serde_json::Valu
         "stages": stages,
         "attempt": job.attempt,
         "max_attempts": job.max_attempts,
-        "error": if job.status == JobStatus::Succeeded { None } else { job.error.clone() },
+        "error": error,
         "created_at": rfc3339(job.created_at),
         "started_at": job.attempt_started_at.map(rfc3339),
         "finished_at": job.finished_at.map(rfc3339),
@@ -174,14 +173,15 @@ pub async fn create(
     let fingerprint = hex(&Sha256::digest(
         serde_json::to_vec(&body).map_err(|e| ApiError::Internal(e.to_string()))?,
     ));
-    let request = JobRequest {
-        garments: body.garments.clone(),
-        preset: body.preset,
-    };
-    let mut stored = serde_json::to_value(&request).map_err(|e| ApiError::Internal(e.to_string()))?;
-    stored["options"] = serde_json::to_value(&body.options).map_err(|e| ApiError::Internal(e.to_string()))?;
-    stored["capture_sha256"] = serde_json::json!(capture.sha256);
-    stored["capture_format"] = serde_json::json!(capture.format);
+    let stored = JobRequest::new(
+        CaptureRef {
+            sha256: capture.sha256.clone(),
+            format: capture.format.clone(),
+        },
+        body.garments.clone(),
+        body.preset,
+        body.options.clone(),
+    );
     let new = NewJob {
         id: uuid::Uuid::new_v4().simple().to_string(),
         tenant: tenant.0.clone(),

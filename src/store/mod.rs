@@ -1,7 +1,9 @@
 //! Durable state of the service: captures, jobs (the queue), their events and artifacts, behind traits.
 //! SQLite and files on disk today; PostgreSQL and an object store are further implementations of the same traits.
 
+pub mod failure;
 pub mod files;
+pub mod request;
 pub mod sqlite;
 
 use std::fmt;
@@ -12,7 +14,9 @@ use std::str::FromStr;
 
 use serde::Serialize;
 
+pub use failure::JobFailure;
 pub use files::FsArtifacts;
+pub use request::{CaptureRef, JobOptions, JobRequest};
 pub use sqlite::SqliteStore;
 
 #[derive(Debug, thiserror::Error)]
@@ -118,7 +122,7 @@ pub struct NewJob {
     pub id: String,
     pub tenant: String,
     pub capture_id: String,
-    pub request: serde_json::Value,
+    pub request: JobRequest,
     pub threads: i64,
     pub max_attempts: i64,
     pub now: i64,
@@ -131,7 +135,7 @@ pub struct JobRecord {
     pub tenant: String,
     pub capture_id: String,
     pub status: JobStatus,
-    pub request: serde_json::Value,
+    pub request: JobRequest,
     pub threads: i64,
     pub stage: Option<String>,
     pub progress: f64,
@@ -143,7 +147,7 @@ pub struct JobRecord {
     pub cancel_requested: bool,
     /// Stage name to seconds, in the order the stages finished.
     pub stage_seconds: Vec<(String, f64)>,
-    pub error: Option<serde_json::Value>,
+    pub error: Option<JobFailure>,
     pub published_attempt: Option<i64>,
     pub created_at: i64,
     pub attempt_started_at: Option<i64>,
@@ -201,11 +205,11 @@ pub enum Finish {
     Cancelled,
     /// Back to the queue until `run_after`, or failed for good when attempts are used up.
     Retry {
-        error: serde_json::Value,
+        error: JobFailure,
         run_after: i64,
     },
     Failed {
-        error: serde_json::Value,
+        error: JobFailure,
     },
 }
 

@@ -10,8 +10,8 @@ use sqlx::sqlite::{
 use sqlx::{Row, Sqlite, Transaction};
 
 use super::{
-    ArtifactRecord, CancelOutcome, CaptureRecord, CreateOutcome, EventRecord, Finish, JobRecord, JobStatus,
-    JobStore, NewJob, Reaped, StoreError, StoreFuture, StoreResult,
+    ArtifactRecord, CancelOutcome, CaptureRecord, CreateOutcome, EventRecord, Finish, JobFailure, JobRecord,
+    JobRequest, JobStatus, JobStore, NewJob, Reaped, StoreError, StoreFuture, StoreResult,
 };
 
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
@@ -91,7 +91,7 @@ fn job_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
         tenant: row.try_get("tenant")?,
         capture_id: row.try_get("capture_id")?,
         status: status.parse().map_err(|e| corrupt("status", &e))?,
-        request: serde_json::from_str(&request).map_err(|e| corrupt("request", &e))?,
+        request: JobRequest::decode(&request).map_err(|e| corrupt("request", &e))?,
         threads: row.try_get("threads")?,
         stage: row.try_get("stage")?,
         progress: row.try_get("progress")?,
@@ -103,7 +103,10 @@ fn job_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
         cancel_requested: row.try_get::<i64, _>("cancel_requested")? != 0,
         stage_seconds: stage_seconds.into_iter().map(|(k, s, _)| (k, s)).collect(),
         error: match error {
-            Some(e) => Some(serde_json::from_str(&e).map_err(|e| corrupt("error", &e))?),
+            Some(e) => {
+                let value = serde_json::from_str(&e).map_err(|e| corrupt("error", &e))?;
+                Some(JobFailure::from_stored(value).map_err(|e| corrupt("error", &e))?)
+            }
             None => None,
         },
         published_attempt: row.try_get("published_attempt")?,
@@ -162,10 +165,14 @@ async fn insert_event(
     event_from_row(&row)
 }
 
-fn terminal_data(status: JobStatus, error: Option<&serde_json::Value>) -> serde_json::Value {
+/// A succeeded job's terminal event carries progress 1, the end of the never-decreasing series.
+fn terminal_data(status: JobStatus, error: Option<&JobFailure>) -> serde_json::Value {
     let mut data = serde_json::json!({ "status": status.as_str() });
+    if status == JobStatus::Succeeded {
+        data["progress"] = serde_json::json!(1.0);
+    }
     if let Some(e) = error {
-        data["error"] = e.clone();
+        data["error"] = e.to_json();
     }
     data
 }
@@ -213,7 +220,7 @@ impl SqliteStore {
         .bind(&job.id)
         .bind(&job.tenant)
         .bind(&job.capture_id)
-        .bind(job.request.to_string())
+        .bind(job.request.encode())
         .bind(job.threads)
         .bind(job.max_attempts)
         .bind(job.now)
@@ -356,7 +363,7 @@ impl SqliteStore {
                     "UPDATE job SET status = 'failed', error = ?, lease_owner = NULL, finished_at = ?, \
                      updated_at = ? WHERE job_id = ? AND attempt = ? AND status = 'running'",
                 )
-                .bind(error.to_string())
+                .bind(error.to_json().to_string())
                 .bind(now)
                 .bind(now)
                 .bind(job_id)
@@ -377,7 +384,7 @@ impl SqliteStore {
                 )
                 .bind(now)
                 .bind(run_after)
-                .bind(error.to_string())
+                .bind(error.to_json().to_string())
                 .bind(now)
                 .bind(job_id)
                 .bind(attempt)
@@ -436,7 +443,7 @@ impl SqliteStore {
             let data = serde_json::json!({
                 "message": "attempt failed; retrying",
                 "attempt": attempt,
-                "error": error,
+                "error": error.map(JobFailure::to_json),
             });
             insert_event(&mut tx, job_id, attempt, "retry", &data, now).await?
         } else {
@@ -471,12 +478,11 @@ impl SqliteStore {
         for row in stale {
             let job_id: String = row.try_get("job_id")?;
             let attempt: i64 = row.try_get("attempt")?;
-            let error = serde_json::json!({
-                "type": "/problems/worker-lost",
-                "title": "The worker running the job stopped",
-                "status": 500,
-                "detail": format!("attempt {attempt} stopped sending heartbeats; its lease expired"),
-            });
+            let error = JobFailure::new(
+                "worker-lost",
+                format!("attempt {attempt} stopped sending heartbeats; its lease expired"),
+                true,
+            );
             let mut tx = self.pool.begin().await?;
             // Fenced on the attempt and the stale heartbeat: a worker that came back to life in between
             // keeps its job.
@@ -491,7 +497,7 @@ impl SqliteStore {
             )
             .bind(now)
             .bind(now + backoff(attempt))
-            .bind(error.to_string())
+            .bind(error.to_json().to_string())
             .bind(now)
             .bind(&job_id)
             .bind(attempt)
@@ -510,7 +516,7 @@ impl SqliteStore {
                 let data = serde_json::json!({
                     "message": "the worker stopped; re-queued",
                     "attempt": attempt,
-                    "error": error,
+                    "error": error.to_json(),
                 });
                 insert_event(&mut tx, &job_id, attempt, "retry", &data, now).await?
             } else {
@@ -874,7 +880,7 @@ mod tests {
             id: "job_1".into(),
             tenant: "t".into(),
             capture_id: "cap_1".into(),
-            request: serde_json::json!({}),
+            request: test_request(),
             threads: 1,
             max_attempts,
             now: 0,
@@ -885,6 +891,14 @@ mod tests {
             .unwrap();
         assert!(matches!(created, CreateOutcome::Created(_)));
         (store, "job_1".into())
+    }
+
+    fn test_request() -> JobRequest {
+        let capture = crate::store::CaptureRef {
+            sha256: "00".into(),
+            format: "zip".into(),
+        };
+        JobRequest::new(capture, vec![], crate::recon::Preset::Preview, Default::default())
     }
 
     #[tokio::test]
@@ -941,7 +955,7 @@ mod tests {
     async fn retries_end_in_failed_and_keys_are_checked() {
         let dir = tempfile::tempdir().unwrap();
         let (store, id) = store_with_job(dir.path(), 2).await;
-        let err = serde_json::json!({ "type": "/problems/job-internal" });
+        let err = JobFailure::new("job-internal", "the pipeline thread panicked", true);
         for attempt in 1..=2 {
             let a = store.claim("w", 1, 100 * attempt).await.unwrap().unwrap();
             assert_eq!(a.attempt, attempt);
@@ -966,7 +980,7 @@ mod tests {
             id: "job_2".into(),
             tenant: "t".into(),
             capture_id: "cap_1".into(),
-            request: serde_json::json!({}),
+            request: test_request(),
             threads: 1,
             max_attempts: 1,
             now: 5,

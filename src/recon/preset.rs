@@ -1,0 +1,99 @@
+//! Presets: named trade-offs between time and accuracy, the sizes each stage uses under them, and each
+//! stage's expected share of a run's time (measured) for overall progress.
+
+use serde::{Deserialize, Serialize};
+
+use super::curves::fit::FitOptions;
+use crate::body::skinning;
+
+/// Named trade-offs between time and accuracy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    Preview,
+    #[default]
+    Standard,
+    High,
+}
+
+impl Preset {
+    /// Cells on the long side of the skinning grid.
+    pub fn skinning_resolution(self) -> usize {
+        match self {
+            Preset::Preview => 48,
+            Preset::Standard => skinning::DEFAULT_RESOLUTION,
+            Preset::High => 96,
+        }
+    }
+    /// Keyframes the curve stages fit to.
+    pub fn curve_keyframes(self) -> usize {
+        match self {
+            Preset::Preview => 10,
+            Preset::Standard => 20,
+            Preset::High => 40,
+        }
+    }
+    pub fn curve_fit(self) -> FitOptions {
+        let (rigid_steps, nonrigid_steps) = match self {
+            Preset::Preview => (60, 80),
+            Preset::Standard => (150, 200),
+            Preset::High => (300, 400),
+        };
+        FitOptions {
+            rigid_steps,
+            nonrigid_steps,
+            ..FitOptions::default()
+        }
+    }
+    /// Evaluate mask IoU on every k-th frame.
+    pub fn report_stride(self) -> usize {
+        match self {
+            Preset::Preview => 10,
+            Preset::Standard => 3,
+            Preset::High => 1,
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "preview" => Ok(Preset::Preview),
+            "standard" => Ok(Preset::Standard),
+            "high" => Ok(Preset::High),
+            _ => Err(format!(
+                "unknown preset {s:?}; known presets: preview, standard, high"
+            )),
+        }
+    }
+}
+
+/// Each stage's share of a run's wall time, per preset, measured by `recmv demo --preset P` (60 frames at
+/// 512x512, 2 threads; the stage timings of its report.json). A stage not listed weighs as little as
+/// the least listed one.
+const STAGE_SHARES: [(&str, [f64; 3]); 5] = [
+    // (stage, [preview, standard, high])
+    ("templates", [0.10, 0.05, 0.03]),
+    ("curves2d", [0.10, 0.07, 0.05]),
+    ("curves", [0.60, 0.75, 0.85]),
+    ("pose", [0.05, 0.03, 0.02]),
+    ("report", [0.15, 0.10, 0.05]),
+];
+
+/// The expected share of `stage` under `preset`.
+pub fn stage_weight(stage: &str, preset: Preset) -> f64 {
+    let column = match preset {
+        Preset::Preview => 0,
+        Preset::Standard => 1,
+        Preset::High => 2,
+    };
+    let least = STAGE_SHARES
+        .iter()
+        .map(|(_, w)| w[column])
+        .fold(f64::INFINITY, f64::min);
+    STAGE_SHARES
+        .iter()
+        .find(|(s, _)| *s == stage)
+        .map_or(least, |(_, w)| w[column])
+}

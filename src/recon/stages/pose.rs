@@ -1,0 +1,115 @@
+//! Stage `pose`: every garment (and the body, for the report's occlusion) skinned to each frame's SMPL
+//! parameters, and each fitted feature curve posed the same way.
+
+use rayon::prelude::*;
+
+use super::super::curves::stage::pose_curve;
+use super::super::pipeline::{CurveTrack, ReconError};
+use super::super::runner::{Stage, StageCx, StageInfo};
+use super::curves::Fitted;
+use super::templates::Prepared;
+use crate::body::{BodyModel, NUM_JOINTS, ShapedBody};
+use crate::capture::Frame;
+use crate::export::{GarmentTrack, Sequence};
+use crate::garment::Template;
+
+pub struct Pose;
+
+/// Positions of one mesh in one frame.
+pub type Positions = Vec<[f32; 3]>;
+
+pub struct Posed {
+    pub sequence: Sequence,
+    /// The posed body per frame.
+    pub bodies: Vec<Positions>,
+    pub curve_tracks: Vec<CurveTrack>,
+}
+
+/// Frames posed between progress reports and cancel checks.
+const CHUNK: usize = 16;
+
+/// Garments (with their skinning weights) and the body skinned to one frame's SMPL parameters.
+pub fn pose_frame(
+    body: &BodyModel,
+    shaped: &ShapedBody,
+    templates: &[Template],
+    weights: &[Vec<[f32; NUM_JOINTS]>],
+    frame: &Frame,
+) -> (Vec<Positions>, Positions) {
+    let (_, skin, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
+    let garments = templates
+        .iter()
+        .zip(weights)
+        .map(|(t, w)| skin.apply_all(&t.mesh.vertices, w))
+        .collect();
+    (garments, skin.apply_all(&shaped.vertices, &body.weights))
+}
+
+impl StageInfo for Pose {
+    fn name(&self) -> &'static str {
+        "pose"
+    }
+}
+
+impl Stage for Pose {
+    type Input<'i> = (&'i Prepared, &'i Fitted);
+    type Output = Posed;
+    const CHECKPOINT_VERSION: Option<u32> = None;
+
+    fn run(&self, cx: &StageCx, &(prepared, fitted): &Self::Input<'_>) -> Result<Posed, ReconError> {
+        let (capture, body) = (cx.run.capture, cx.run.body);
+        let frames = capture.frames.len();
+        let mut per_frame: Vec<Vec<Positions>> = Vec::with_capacity(frames);
+        let mut bodies = Vec::with_capacity(frames);
+        for start in (0..frames).step_by(CHUNK) {
+            cx.check_cancel()?;
+            let end = (start + CHUNK).min(frames);
+            let posed: Vec<(Vec<Positions>, Positions)> = capture.frames[start..end]
+                .par_iter()
+                .map(|f| pose_frame(body, &prepared.shaped, &fitted.templates, &prepared.weights, f))
+                .collect();
+            for (g, b) in posed {
+                per_frame.push(g);
+                bodies.push(b);
+            }
+            cx.progress(end as f64 / frames as f64, &[]);
+        }
+        let curve_tracks = fitted
+            .curves
+            .iter()
+            .map(|c| CurveTrack {
+                garment: c.garment,
+                curve: c.name,
+                canonical: c.points().iter().map(|p| p.map(|x| x as f32)).collect(),
+                frames: capture
+                    .frames
+                    .par_iter()
+                    .map(|f| {
+                        let skin = body.joint_transforms(&prepared.shaped.joints, &f.pose, f.trans).1;
+                        pose_curve(c, &prepared.field, &skin)
+                    })
+                    .collect(),
+            })
+            .collect();
+        let tracks = fitted
+            .templates
+            .iter()
+            .enumerate()
+            .map(|(gi, t)| GarmentTrack {
+                name: t.garment_type.as_str().to_string(),
+                garment_type: t.garment_type,
+                faces: t.mesh.faces.clone(),
+                canonical: t.mesh.vertices.clone(),
+                frames: per_frame.iter().map(|f| f[gi].clone()).collect(),
+            })
+            .collect();
+        Ok(Posed {
+            sequence: Sequence {
+                fps: capture.fps,
+                garments: tracks,
+            },
+            bodies,
+            curve_tracks,
+        })
+    }
+}
