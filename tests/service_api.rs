@@ -616,7 +616,8 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
             .next()
             .is_none()
     );
-    assert!(std::fs::read_dir(s.data.join("tmp")).unwrap().next().is_none());
+    let scratch = recmv::store::scratch_for(&s.data);
+    assert!(std::fs::read_dir(scratch).unwrap().next().is_none());
 
     let cap = upload(&c, &s, zip_of(&good)).await;
     let job = |body: serde_json::Value| {

@@ -3,7 +3,7 @@
 
 use crate::capture::CaptureError;
 use crate::recon::{self, ReconError};
-use crate::store::JobFailure;
+use crate::store::{JobFailure, StoreError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -13,8 +13,8 @@ pub enum RunError {
     Recon(#[from] ReconError),
     #[error("writing the artifacts: {0}")]
     Artifacts(#[from] recon::ArtifactError),
-    #[error("reading an artifact: {0}")]
-    Io(#[from] std::io::Error),
+    #[error("fetching the capture or storing the artifacts: {0}")]
+    Store(#[from] StoreError),
     #[error("starting the job's {threads} threads: {reason}")]
     Pool { threads: i64, reason: String },
     #[error("the pipeline thread stopped without an answer (it panicked)")]
@@ -27,7 +27,7 @@ impl RunError {
         match self {
             RunError::Capture(CaptureError::Io { .. }) => true,
             RunError::Capture(_) | RunError::Recon(_) => false,
-            RunError::Artifacts(_) | RunError::Io(_) | RunError::Pool { .. } | RunError::Panicked => true,
+            RunError::Artifacts(_) | RunError::Store(_) | RunError::Pool { .. } | RunError::Panicked => true,
         }
     }
 
@@ -39,7 +39,7 @@ impl RunError {
             RunError::Recon(ReconError::Body(_)) => "job-body-model",
             RunError::Recon(ReconError::Template(_)) => "job-template",
             RunError::Recon(ReconError::Cancelled) => "job-cancelled",
-            RunError::Artifacts(_) | RunError::Io(_) => "job-artifacts",
+            RunError::Artifacts(_) | RunError::Store(_) => "job-artifacts",
             RunError::Pool { .. } | RunError::Panicked => "job-internal",
         }
     }

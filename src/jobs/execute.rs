@@ -1,27 +1,33 @@
 //! One attempt's run, off the async runtime: a std thread owning a rayon pool of exactly the job's
 //! threads loads the capture, runs the pipeline and writes the artifacts; events cross back by channel.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use sha2::{Digest, Sha256};
 use tokio::sync::{mpsc, oneshot};
 
 use super::{Jobs, RunError};
 use crate::body::BodyModel;
 use crate::capture::{self, Limits};
-use crate::recon::{self, CancelToken, DirCheckpoints, ProgressEvent, ReconError, ReconOptions};
-use crate::store::{ArtifactRecord, JobRecord};
+use crate::recon::{self, CancelToken, ProgressEvent, ReconError, ReconOptions};
+use crate::store::{ArtifactRecord, Blobs, CaptureRef, JobRecord, ScratchDir};
 
-/// What the run thread hands back.
-pub(super) type RunResult = Result<Vec<ArtifactRecord>, RunError>;
+/// What the run thread hands back: the artifacts in a scratch folder, for the worker to store.
+pub(super) type RunResult = Result<Outputs, RunError>;
+
+/// Artifacts written by a run, not yet stored; the folder goes when this drops.
+pub(super) struct Outputs {
+    pub dir: ScratchDir,
+    pub names: Vec<String>,
+}
 
 /// Everything the run thread needs, owned.
 struct RunSpec {
-    capture: PathBuf,
-    out: PathBuf,
-    checkpoints: PathBuf,
+    job_id: String,
+    capture: CaptureRef,
+    files: Arc<Blobs>,
+    /// The async side's runtime: the run thread fetches the capture and saves checkpoints through it.
+    runtime: tokio::runtime::Handle,
     options: ReconOptions,
     threads: i64,
     limits: Limits,
@@ -39,11 +45,10 @@ impl Jobs {
     ) -> Result<(), RunError> {
         let request = &job.request;
         let run = RunSpec {
-            capture: self
-                .files
-                .capture_path(&request.capture.sha256, &request.capture.format),
-            out: self.files.attempt_dir(&job.id, job.attempt),
-            checkpoints: self.files.checkpoint_dir(&job.id),
+            job_id: job.id.clone(),
+            capture: request.capture.clone(),
+            files: self.files.clone(),
+            runtime: tokio::runtime::Handle::current(),
             options: ReconOptions {
                 garments: request.garments.clone(),
                 preset: request.preset,
@@ -71,11 +76,35 @@ impl Jobs {
                 reason: e.to_string(),
             })
     }
+
+    /// Stores a run's artifacts under the attempt's own prefix, hashed as they stream.
+    pub(super) async fn store_outputs(
+        &self,
+        job: &JobRecord,
+        outputs: &Outputs,
+    ) -> Result<Vec<ArtifactRecord>, RunError> {
+        let stored = self
+            .files
+            .put_attempt(&job.id, job.attempt, &outputs.dir, &outputs.names)
+            .await?;
+        Ok(outputs
+            .names
+            .iter()
+            .zip(stored)
+            .map(|(name, s)| ArtifactRecord {
+                name: name.clone(),
+                attempt: job.attempt,
+                bytes: s.bytes as i64,
+                sha256: s.sha256,
+                content_type: content_type(name).to_string(),
+            })
+            .collect())
+    }
 }
 
 impl RunSpec {
-    /// Runs on the job's own thread: loads the capture, runs the pipeline on a pool of `threads`, writes
-    /// the artifacts into the attempt's folder and hashes them.
+    /// Runs on the job's own thread: loads a scratch copy of the capture, runs the pipeline on a pool of
+    /// `threads` and writes the artifacts into a scratch folder.
     fn execute(self, sink: &ChannelSink, cancel: &CancelToken) -> RunResult {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(self.threads as usize)
@@ -88,27 +117,22 @@ impl RunSpec {
                 threads: self.threads,
                 reason: e.to_string(),
             })?;
+        let copy = self.runtime.block_on(
+            self.files
+                .capture_copy(&self.capture.sha256, &self.capture.format),
+        )?;
         pool.install(|| {
-            let capture = capture::load(&self.capture, &self.limits)?;
-            let checkpoints = DirCheckpoints(self.checkpoints.clone());
+            let capture = capture::load(copy.path(), &self.limits)?;
+            drop(copy);
+            let checkpoints = self.files.checkpoints(&self.job_id, self.runtime.clone());
             let result = recon::run(&capture, &self.body, &self.options, sink, cancel, &checkpoints)?;
             if cancel.is_cancelled() {
                 return Err(RunError::Recon(ReconError::Cancelled));
             }
-            let written = recon::write_artifacts(&result, &self.out)?;
-            written
-                .iter()
-                .map(|a| {
-                    let bytes = std::fs::read(&a.path)?;
-                    Ok(ArtifactRecord {
-                        name: a.name.clone(),
-                        attempt: 0,
-                        bytes: a.bytes as i64,
-                        sha256: hex(&Sha256::digest(&bytes)),
-                        content_type: content_type(&a.name).to_string(),
-                    })
-                })
-                .collect()
+            let dir = self.files.scratch_dir()?;
+            let written = recon::write_artifacts(&result, dir.path())?;
+            let names = written.into_iter().map(|a| a.name).collect();
+            Ok(Outputs { dir, names })
         })
     }
 }
@@ -135,10 +159,6 @@ impl recon::ProgressSink for ChannelSink {
             }
         }
     }
-}
-
-pub fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// The media type of an artifact by its name.

@@ -27,10 +27,11 @@ use tokio::sync::{Notify, broadcast};
 use crate::body::BodyModel;
 use crate::capture::Limits;
 use crate::recon::CancelToken;
-use crate::store::{ArtifactStore, JobStore, StoreError};
+use crate::store::{Blobs, JobStore, StoreError};
 
+pub use crate::store::hex;
 pub use error::RunError;
-pub use execute::{content_type, hex};
+pub use execute::content_type;
 pub use lease::backoff_ms;
 use metrics::Histogram;
 
@@ -71,7 +72,7 @@ pub enum JobsError {
 /// The queue's running side, shared by the HTTP layer (wake, cancel, subscribe) and the workers.
 pub struct Jobs {
     store: Arc<dyn JobStore>,
-    files: Arc<dyn ArtifactStore>,
+    files: Arc<Blobs>,
     body: Arc<BodyModel>,
     config: JobsConfig,
     notices: broadcast::Sender<Notice>,
@@ -85,7 +86,7 @@ pub struct Jobs {
 impl Jobs {
     pub fn new(
         store: Arc<dyn JobStore>,
-        files: Arc<dyn ArtifactStore>,
+        files: Arc<Blobs>,
         body: Arc<BodyModel>,
         config: JobsConfig,
     ) -> Arc<Jobs> {

@@ -1,5 +1,5 @@
 //! Deleting jobs: on request, and by the retention sweep for jobs finished longer ago than the
-//! configured retention, with their events and files.
+//! configured retention, with their events and objects.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -32,7 +32,7 @@ impl Jobs {
         }
     }
 
-    /// Deletes a job, its events and its files; a running pipeline is stopped first. `false` when the
+    /// Deletes a job, its events and its objects; a running pipeline is stopped first. `false` when the
     /// tenant has no such job.
     pub async fn delete(&self, tenant: &str, id: &str) -> Result<bool, JobsError> {
         let Some(_) = self.store.get_job(tenant, id).await? else {
@@ -42,12 +42,8 @@ impl Jobs {
         if !self.store.delete_job(tenant, id).await? {
             return Ok(false);
         }
-        let files = self.files.clone();
-        let owned = id.to_string();
-        match tokio::task::spawn_blocking(move || files.remove_job(&owned)).await {
-            Ok(Err(e)) => tracing::warn!(job = id, error = %e, "removing the job's files failed"),
-            Err(e) => tracing::warn!(job = id, error = %e, "removing the job's files failed"),
-            Ok(Ok(())) => {}
+        if let Err(e) = self.files.delete_job(id).await {
+            tracing::warn!(job = id, error = %e, "removing the job's objects failed");
         }
         self.announce(Notice::Deleted {
             job_id: id.to_string(),

@@ -110,8 +110,13 @@ impl Jobs {
         self.conclude(&job, result, started).await;
     }
 
-    /// Ends the attempt in the store (fenced by its number) and tidies its files either way.
+    /// Stores the run's artifacts under the attempt's prefix, then ends the attempt in the store (fenced
+    /// by its number, which flips the published attempt), and tidies its objects either way.
     async fn conclude(&self, job: &JobRecord, result: RunResult, started: Instant) {
+        let result = match result {
+            Ok(outputs) => self.store_outputs(job, &outputs).await,
+            Err(e) => Err(e),
+        };
         let finish = match &result {
             Ok(artifacts) => Finish::Succeeded {
                 artifacts: artifacts.clone(),
@@ -130,13 +135,10 @@ impl Jobs {
                 self.announce(Notice::Events {
                     job_id: job.id.clone(),
                 });
-                if result.is_ok() {
-                    let files = self.files.clone();
-                    let (id, attempt) = (job.id.clone(), job.attempt);
-                    let pruned = tokio::task::spawn_blocking(move || files.prune_job(&id, attempt)).await;
-                    if let Ok(Err(e)) = pruned {
-                        tracing::warn!(job = %job.id, error = %e, "pruning old attempts failed");
-                    }
+                if result.is_ok()
+                    && let Err(e) = self.files.prune_job(&job.id, job.attempt).await
+                {
+                    tracing::warn!(job = %job.id, error = %e, "pruning old attempts failed");
                 }
                 match &result {
                     Ok(_) => {
@@ -150,18 +152,17 @@ impl Jobs {
         }
     }
 
-    /// A newer attempt owns the job, or it was deleted: this attempt's files are nobody's.
+    /// A newer attempt owns the job, or it was deleted: this attempt's objects are nobody's.
     async fn discard_fenced(&self, job: &JobRecord) {
-        tracing::warn!(job = %job.id, attempt = job.attempt, "attempt fenced out; discarding its files");
-        let files = self.files.clone();
-        let (id, attempt) = (job.id.clone(), job.attempt);
-        let exists = matches!(self.store.get_job(&job.tenant, &id).await, Ok(Some(_)));
-        let _ = tokio::task::spawn_blocking(move || {
-            let _ = std::fs::remove_dir_all(files.attempt_dir(&id, attempt));
-            if !exists {
-                let _ = files.remove_job(&id);
-            }
-        })
-        .await;
+        tracing::warn!(job = %job.id, attempt = job.attempt, "attempt fenced out; discarding its objects");
+        let exists = matches!(self.store.get_job(&job.tenant, &job.id).await, Ok(Some(_)));
+        let removed = if exists {
+            self.files.delete_attempt(&job.id, job.attempt).await
+        } else {
+            self.files.delete_job(&job.id).await
+        };
+        if let Err(e) = removed {
+            tracing::warn!(job = %job.id, error = %e, "discarding a fenced attempt's objects failed");
+        }
     }
 }

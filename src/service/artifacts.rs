@@ -1,12 +1,10 @@
-//! Artifact downloads of succeeded jobs, streamed from the published attempt's folder, with a strong
+//! Artifact downloads of succeeded jobs, streamed from the published attempt's objects, with a strong
 //! ETag (the content's sha256), If-None-Match, single byte ranges and the artifact's media type.
 
 use axum::body::Body;
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use tokio::io::{AsyncReadExt, AsyncSeekExt};
-use tokio_util::io::ReaderStream;
 
 use super::AppState;
 use super::error::{ApiError, ApiResult};
@@ -85,7 +83,7 @@ async fn serve(
             )));
         }
     };
-    // Only names the job published are served, so no path from the URL reaches the file system.
+    // Only names the job published are served, so no key from the URL reaches the store.
     let artifact = app
         .store
         .artifacts(id)
@@ -93,7 +91,6 @@ async fn serve(
         .into_iter()
         .find(|a| a.name == name)
         .ok_or_else(|| ApiError::NotFound(format!("job {id} has no artifact {name:?}")))?;
-    let path = app.files.attempt_dir(id, attempt).join(&artifact.name);
     let etag = format!("\"{}\"", artifact.sha256);
     let mut resp_headers = HeaderMap::new();
     let ct = HeaderValue::from_str(&artifact.content_type)
@@ -117,14 +114,7 @@ async fn serve(
     {
         return Ok((StatusCode::NOT_MODIFIED, resp_headers).into_response());
     }
-    let mut file = tokio::fs::File::open(&path)
-        .await
-        .map_err(|e| ApiError::Internal(format!("opening {}: {e}", path.display())))?;
-    let len = file
-        .metadata()
-        .await
-        .map_err(|e| ApiError::Internal(format!("reading {}: {e}", path.display())))?
-        .len();
+    let len = app.files.artifact_len(id, attempt, &artifact.name).await?;
     // If-Range with another validator means "the whole file": the client's partial copy is stale.
     let if_range_ok = headers
         .get(header::IF_RANGE)
@@ -138,21 +128,26 @@ async fn serve(
     match range {
         Some(Err(())) => Err(ApiError::RangeNotSatisfiable(len)),
         Some(Ok((start, end))) => {
-            file.seek(std::io::SeekFrom::Start(start))
-                .await
-                .map_err(|e| ApiError::Internal(format!("seeking {}: {e}", path.display())))?;
-            let n = end - start + 1;
+            let stream = app
+                .files
+                .open_artifact(id, attempt, &artifact.name, Some(start..end + 1))
+                .await?;
             if let Ok(v) = HeaderValue::from_str(&format!("bytes {start}-{end}/{len}")) {
                 resp_headers.insert(header::CONTENT_RANGE, v);
             }
-            resp_headers.insert(header::CONTENT_LENGTH, HeaderValue::from(n));
-            let body = Body::from_stream(ReaderStream::new(file.take(n)));
-            Ok((StatusCode::PARTIAL_CONTENT, resp_headers, body).into_response())
+            resp_headers.insert(header::CONTENT_LENGTH, HeaderValue::from(end - start + 1));
+            Ok((
+                StatusCode::PARTIAL_CONTENT,
+                resp_headers,
+                Body::from_stream(stream),
+            )
+                .into_response())
         }
         None => {
+            // A zero-length object has no range to ask for; its body is empty.
+            let stream = app.files.open_artifact(id, attempt, &artifact.name, None).await?;
             resp_headers.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
-            let body = Body::from_stream(ReaderStream::new(file));
-            Ok((StatusCode::OK, resp_headers, body).into_response())
+            Ok((StatusCode::OK, resp_headers, Body::from_stream(stream)).into_response())
         }
     }
 }

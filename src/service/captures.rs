@@ -1,7 +1,5 @@
-//! Capture uploads: the body streams to a temp file (hashed as it goes), is validated by the capture
-//! loader off the async runtime, then moved into place under its content hash; any failure leaves nothing.
-
-use std::path::PathBuf;
+//! Capture uploads: the body streams to the store's scratch area (hashed as it goes), is validated by the
+//! capture loader off the async runtime, then stored under its content hash; any failure leaves nothing.
 
 use axum::body::Body;
 use axum::extract::State;
@@ -9,7 +7,6 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use futures_util::StreamExt;
 use sha2::{Digest, Sha256};
-use tokio::io::AsyncWriteExt;
 
 use super::AppState;
 use super::error::{ApiError, ApiResult};
@@ -27,17 +24,6 @@ const ACCEPTED: [&str; 6] = [
     "application/x-tar+gzip",
     "application/octet-stream",
 ];
-
-/// Deletes the upload's temp file unless it was moved into place.
-struct TempFile(Option<PathBuf>);
-
-impl Drop for TempFile {
-    fn drop(&mut self) {
-        if let Some(p) = self.0.take() {
-            let _ = std::fs::remove_file(p);
-        }
-    }
-}
 
 pub fn view(c: &CaptureRecord) -> serde_json::Value {
     serde_json::json!({
@@ -98,11 +84,8 @@ pub async fn create(
         return Err(ApiError::PayloadTooLarge(limit));
     }
 
-    let path = app.files.upload_path();
-    let mut guard = TempFile(Some(path.clone()));
-    let mut file = tokio::fs::File::create(&path)
-        .await
-        .map_err(|e| ApiError::Internal(format!("creating {}: {e}", path.display())))?;
+    // The scratch file goes when the handle drops, whichever way this ends.
+    let mut staging = app.files.stage().await?;
     let mut hasher = Sha256::new();
     let mut total: u64 = 0;
     let mut head: Vec<u8> = Vec::with_capacity(4);
@@ -118,14 +101,9 @@ pub async fn create(
             head.extend_from_slice(&chunk[..take]);
         }
         hasher.update(&chunk);
-        file.write_all(&chunk)
-            .await
-            .map_err(|e| ApiError::Internal(format!("writing {}: {e}", path.display())))?;
+        staging.write(&chunk).await?;
     }
-    file.sync_all()
-        .await
-        .map_err(|e| ApiError::Internal(format!("syncing {}: {e}", path.display())))?;
-    drop(file);
+    let upload = staging.finish().await?;
     let format = match head.as_slice() {
         [b'P', b'K', 3, 4] | [b'P', b'K', 5, 6] => "zip",
         [0x1f, 0x8b, ..] => "tar.gz",
@@ -151,29 +129,26 @@ pub async fn create(
         ..Limits::default()
     };
     let pool = app.validation_pool.clone();
-    let check = path.clone();
-    let summary = tokio::task::spawn_blocking(move || {
-        pool.install(|| capture::load(&check, &limits).map(|c| capture::summarize(&c)))
+    let (summary, upload) = tokio::task::spawn_blocking(move || {
+        let summary = pool.install(|| capture::load(upload.path(), &limits).map(|c| capture::summarize(&c)));
+        (summary, upload)
     })
     .await
-    .map_err(|e| ApiError::Internal(format!("validation task: {e}")))?
-    .map_err(|e| match e {
-        // Paths inside problems are the temp file's; the client knows its upload as "upload".
-        CaptureError::UnreadableArchive { reason, .. } => CaptureError::UnreadableArchive {
-            path: "upload".into(),
-            reason,
-        },
-        other => other,
-    })
-    .map_err(ApiError::Capture)?;
+    .map_err(|e| ApiError::Internal(format!("validation task: {e}")))?;
+    let summary = summary
+        .map_err(|e| match e {
+            // Paths inside problems are the scratch file's; the client knows its upload as "upload".
+            CaptureError::UnreadableArchive { reason, .. } => CaptureError::UnreadableArchive {
+                path: "upload".into(),
+                reason,
+            },
+            other => other,
+        })
+        .map_err(ApiError::Capture)?;
     let summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
 
-    let files = app.files.clone();
-    let (sha, fmt, upload) = (sha256.clone(), format.to_string(), path.clone());
-    let adopted = tokio::task::spawn_blocking(move || files.adopt_capture(&upload, &sha, &fmt))
-        .await
-        .map_err(|e| ApiError::Internal(format!("adopt task: {e}")))??;
-    guard.0 = None;
+    let adopted = app.files.put_capture(&upload, &sha256, format).await?;
+    drop(upload);
     let record = CaptureRecord {
         id,
         tenant: tenant.0.clone(),
@@ -187,8 +162,8 @@ pub async fn create(
         Ok((stored, true)) => Ok(respond(StatusCode::CREATED, &stored)),
         Ok((stored, false)) => Ok(respond(StatusCode::OK, &stored)),
         Err(e) => {
-            if adopted {
-                let _ = std::fs::remove_file(app.files.capture_path(&sha256, format));
+            if adopted && let Err(gone) = app.files.delete_capture(&sha256, format).await {
+                tracing::warn!(sha256 = %sha256, error = %gone, "removing an unrecorded capture failed");
             }
             Err(e.into())
         }

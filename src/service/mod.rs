@@ -34,7 +34,7 @@ use crate::body::BodyModel;
 use crate::capture::Limits;
 use crate::jobs::metrics::{Histogram, label_value};
 use crate::jobs::{Jobs, JobsConfig};
-use crate::store::{ArtifactStore, FsArtifacts, JobStore, SqliteStore, StoreError};
+use crate::store::{Blobs, JobStore, SqliteStore, StoreError};
 
 pub use config::{ApiKeys, ConfigError, ServeConfig};
 pub use error::ApiError;
@@ -69,7 +69,7 @@ pub struct Inner {
     config: ServeConfig,
     keys: Option<ApiKeys>,
     store: Arc<dyn JobStore>,
-    files: Arc<dyn ArtifactStore>,
+    files: Arc<Blobs>,
     jobs: Arc<Jobs>,
     /// Uploads are validated here, one at a time, so validation never takes a running job's cores.
     validation_pool: Arc<rayon::ThreadPool>,
@@ -315,7 +315,7 @@ async fn method_not_allowed(req: Request) -> ApiError {
     ApiError::MethodNotAllowed(req.method().to_string())
 }
 
-/// Builds the state: database (migrated), files, body model, and the started queue.
+/// Builds the state: database (migrated), the object store, body model, and the started queue.
 pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
     config.check()?;
     let keys = config.keys()?;
@@ -324,7 +324,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         source,
     })?;
     let store = SqliteStore::open(&config.database_url).await?;
-    let files = FsArtifacts::open(&config.data_dir)?;
+    let files = Blobs::in_dir(&config.data_dir)?;
     let body_path = config.body_model.clone();
     let body = tokio::task::spawn_blocking(move || BodyModel::resolve(body_path.as_deref()))
         .await
@@ -350,7 +350,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         owner: format!("{}-{}", std::process::id(), uuid::Uuid::new_v4().simple()),
     };
     let store: Arc<dyn JobStore> = Arc::new(store);
-    let files: Arc<dyn ArtifactStore> = Arc::new(files);
+    let files = Arc::new(files);
     let jobs = Jobs::new(store.clone(), files.clone(), Arc::new(body), jobs_config);
     let validation_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)

@@ -1,22 +1,23 @@
-//! Durable state of the service: captures, jobs (the queue), their events and artifacts, behind traits.
-//! SQLite and files on disk today; PostgreSQL and an object store are further implementations of the same traits.
+//! Durable state of the service: captures, jobs (the queue), their events and artifacts. Rows behind the
+//! `JobStore` trait (SQLite today, PostgreSQL next); bytes in an object store (`Blobs`: local files or S3).
 
+pub mod blobs;
 pub mod failure;
-pub mod files;
 pub mod request;
+pub mod scratch;
 pub mod sqlite;
 
 use std::fmt;
 use std::future::Future;
-use std::path::PathBuf;
 use std::pin::Pin;
 use std::str::FromStr;
 
 use serde::Serialize;
 
+pub use blobs::{Blobs, ObjectCheckpoints, ObjectStream, Stored, scratch_for};
 pub use failure::JobFailure;
-pub use files::FsArtifacts;
 pub use request::{CaptureRef, JobOptions, JobRequest};
+pub use scratch::{ScratchDir, ScratchFile, Staging};
 pub use sqlite::SqliteStore;
 
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +34,10 @@ pub enum StoreError {
     },
     #[error("stored row is corrupt: {0}")]
     Corrupt(String),
+    #[error("object store: {0}")]
+    Object(#[from] object_store::Error),
+    #[error("object store location {0:?} is not a usable URL")]
+    Url(String),
 }
 
 impl StoreError {
@@ -302,23 +307,9 @@ pub trait JobStore: Send + Sync {
     fn finished_before(&self, before: i64, limit: i64) -> StoreFuture<'_, Vec<(String, String)>>;
 }
 
-/// Where capture files and job artifacts live. Workers write an attempt's artifacts into its own folder,
-/// so a stale attempt never touches a newer one's files; the job row says which attempt is published.
-pub trait ArtifactStore: Send + Sync {
-    /// A fresh path for an upload in progress, on the same file system as the captures.
-    fn upload_path(&self) -> PathBuf;
-    /// The file of an accepted capture.
-    fn capture_path(&self, sha256: &str, format: &str) -> PathBuf;
-    /// Moves a validated upload into place; `false` when the same content was already there.
-    fn adopt_capture(&self, upload: &std::path::Path, sha256: &str, format: &str) -> StoreResult<bool>;
-    /// The folder an attempt writes its artifacts into.
-    fn attempt_dir(&self, job_id: &str, attempt: i64) -> PathBuf;
-    /// Stage checkpoints, shared by a job's attempts so a re-run resumes after the last finished stage.
-    fn checkpoint_dir(&self, job_id: &str) -> PathBuf;
-    /// Removes every attempt folder but `keep`, and the checkpoints.
-    fn prune_job(&self, job_id: &str, keep: i64) -> StoreResult<()>;
-    /// Removes a job's files.
-    fn remove_job(&self, job_id: &str) -> StoreResult<()>;
+/// Lower-case hex of some bytes, as content hashes are written.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Milliseconds since the Unix epoch.
