@@ -93,19 +93,21 @@ paths:
         Bodies over the server's upload limit answer 413.
       requestBody:
         required: true
+        description: |
+          The archive's bytes. Any of these media types is accepted; the format is read from the content.
         content:
           application/zip:
-            schema: { type: string, contentMediaType: application/zip }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/gzip:
-            schema: { type: string, contentMediaType: application/gzip }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/x-gzip:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/x-zip-compressed:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/x-tar+gzip:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/octet-stream:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
       responses:
         "200":
           description: The same content was uploaded before; its capture.
@@ -323,8 +325,8 @@ paths:
         - { $ref: "#/components/parameters/IfNoneMatch" }
         - { $ref: "#/components/parameters/IfRange" }
       responses:
-        "200": { $ref: "#/components/responses/Artifact" }
-        "206": { $ref: "#/components/responses/ArtifactPart" }
+        "200": { $ref: "#/components/responses/Glb" }
+        "206": { $ref: "#/components/responses/GlbPart" }
         "304": { $ref: "#/components/responses/NotModified" }
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
@@ -376,6 +378,19 @@ components:
     CaptureLocation:
       description: The capture's URL.
       schema: { type: string }
+    ETag:
+      description: The content's sha256, quoted (strong).
+      schema: { type: string }
+    AcceptRanges:
+      schema: { type: string, enum: [bytes] }
+    ContentLength:
+      schema: { type: integer, minimum: 0 }
+    ContentRange:
+      description: "`bytes START-END/LENGTH`."
+      schema: { type: string }
+    ContentDisposition:
+      description: "`attachment; filename=\"NAME\"` with the artifact's file name."
+      schema: { type: string }
   parameters:
     JobId:
       name: job_id
@@ -404,30 +419,67 @@ components:
       required: false
       schema: { type: string }
   responses:
+    Glb:
+      description: The whole binary glTF.
+      headers:
+        ETag: { $ref: "#/components/headers/ETag" }
+        Accept-Ranges: { $ref: "#/components/headers/AcceptRanges" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
+        Content-Disposition: { $ref: "#/components/headers/ContentDisposition" }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
+    GlbPart:
+      description: One byte range of the binary glTF.
+      headers:
+        ETag: { $ref: "#/components/headers/ETag" }
+        Content-Range: { $ref: "#/components/headers/ContentRange" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
     Artifact:
-      description: The whole artifact, with its media type (model/gltf-binary, model/obj, application/zip, application/json).
+      description: |
+        The whole artifact, with its own media type: model/gltf-binary (`*.glb`), model/obj (`*.obj`),
+        application/zip (`*.zip`), application/json (`*.json`), application/octet-stream (anything else).
+        The bytes are the file as written; clients should read them as bytes, whatever the type.
       headers:
-        ETag: { description: The content's sha256, quoted (strong)., schema: { type: string } }
-        Accept-Ranges: { schema: { type: string, enum: [bytes] } }
-        Content-Length: { schema: { type: integer } }
+        ETag: { $ref: "#/components/headers/ETag" }
+        Accept-Ranges: { $ref: "#/components/headers/AcceptRanges" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
+        Content-Disposition: { $ref: "#/components/headers/ContentDisposition" }
         x-request-id: { $ref: "#/components/headers/RequestId" }
       content:
-        model/gltf-binary: { schema: { type: string, contentMediaType: model/gltf-binary } }
-        model/obj: { schema: { type: string } }
-        application/zip: { schema: { type: string } }
-        application/json: { schema: { type: object } }
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
+        model/obj:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/zip:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/octet-stream:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/json:
+          schema: { type: object, description: "report.json, curves.json: the file's JSON document." }
     ArtifactPart:
-      description: One byte range of the artifact.
+      description: One byte range of the artifact (bytes, whatever its media type).
       headers:
-        ETag: { schema: { type: string } }
-        Content-Range: { schema: { type: string } }
-        Content-Length: { schema: { type: integer } }
+        ETag: { $ref: "#/components/headers/ETag" }
+        Content-Range: { $ref: "#/components/headers/ContentRange" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
         x-request-id: { $ref: "#/components/headers/RequestId" }
       content:
-        model/gltf-binary: { schema: { type: string } }
-        model/obj: { schema: { type: string } }
-        application/zip: { schema: { type: string } }
-        application/json: { schema: { type: string } }
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
+        model/obj:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/zip:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/octet-stream:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/json:
+          schema: { $ref: "#/components/schemas/Binary" }
     NotModified:
       description: The client's copy (If-None-Match) is current.
       headers:
@@ -509,6 +561,14 @@ components:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
   schemas:
+    Archive:
+      type: string
+      format: binary
+      description: A capture archive (zip, or gzip-compressed tar), as raw bytes.
+    Binary:
+      type: string
+      format: binary
+      description: Raw bytes.
     Status:
       type: object
       required: [status]
