@@ -14,6 +14,14 @@ from recmv_client.types import File
 
 TERMINAL = {JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED}
 DEADLINE_S = 600
+# Progress drops found while polling; checked after the rest of the flow so one run shows every failure.
+DROPS = []
+
+
+def short(value):
+    """A value for a failure message: an unexpected answer may be megabytes of bytes."""
+    text = repr(value)
+    return text if len(text) <= 200 else text[:200] + "..."
 
 
 def check(cond, what):
@@ -24,7 +32,7 @@ def check(cond, what):
 def a_job(client, capture_id):
     body = CreateJob(capture_id=capture_id, preset=Preset.PREVIEW, threads=1)
     job = create_job.sync(client=client, body=body)
-    check(isinstance(job, Job), f"create job answered {job!r}")
+    check(isinstance(job, Job), f"create job answered {short(job)}")
     return job
 
 
@@ -34,26 +42,27 @@ def poll_to_end(client, job_id):
     start = time.monotonic()
     while True:
         job = get_job.sync(job_id, client=client)
-        check(isinstance(job, Job), f"get job answered {job!r}")
+        check(isinstance(job, Job), f"get job answered {short(job)}")
         seen.append(round(job.progress, 4))
         if job.status in TERMINAL:
             break
         check(time.monotonic() - start < DEADLINE_S, f"job {job_id} still {job.status} after {DEADLINE_S} s")
         time.sleep(0.2)
     drops = [(a, b) for a, b in zip(seen, seen[1:]) if b < a]
-    check(not drops, f"progress went down {drops} in the polled sequence {seen}")
+    if drops:
+        DROPS.append(f"job {job_id}: progress went down {drops} in the polled sequence {seen}")
     return job, seen
 
 
 def download(client, job):
     glb = job_result.sync(job.id, client=client)
-    check(isinstance(glb, File), f"result.glb answered {glb!r}")
+    check(isinstance(glb, File), f"result.glb answered {short(glb)}")
     head = glb.payload.read(4)
-    check(head == b"glTF", f"result.glb starts with {head!r}, not b'glTF'")
+    check(head == b"glTF", f"result.glb starts with {short(head)}, not b'glTF'")
     names = [a.name for a in job.artifacts]
     check("report.json" in names, f"no report.json among the artifacts {names}")
     report = job_artifact.sync(job.id, "report.json", client=client)
-    check(isinstance(report, File), f"report.json answered {report!r}")
+    check(isinstance(report, File), f"report.json answered {short(report)}")
     doc = json.loads(report.payload.read())
     check(isinstance(doc, dict) and doc, "report.json is not a JSON object")
 
@@ -61,7 +70,7 @@ def download(client, job):
 def cancel(client, capture_id):
     job = a_job(client, capture_id)
     answer = cancel_job.sync(job.id, client=client)
-    check(isinstance(answer, Job), f"cancel answered {answer!r}")
+    check(isinstance(answer, Job), f"cancel answered {short(answer)}")
     end, _ = poll_to_end(client, job.id)
     check(end.status == JobStatus.CANCELLED, f"cancelled job ended {end.status}")
     return job.id
@@ -79,7 +88,7 @@ def main():
     client = Client(base_url=base, raise_on_unexpected_status=True, timeout=httpx.Timeout(60.0))
     with open(archive, "rb") as f:
         capture = create_capture.sync(client=client, body=File(payload=f, file_name="capture.zip"))
-    check(isinstance(capture, Capture), f"upload answered {capture!r}")
+    check(isinstance(capture, Capture), f"upload answered {short(capture)}")
     job = a_job(client, capture.id)
     end, seen = poll_to_end(client, job.id)
     check(end.status == JobStatus.SUCCEEDED, f"job ended {end.status}: {end.error!r}")
@@ -88,6 +97,7 @@ def main():
     cancelled = cancel(client, capture.id)
     delete(client, cancelled)
     delete(client, job.id)
+    check(not DROPS, "everything else passed, but " + "; ".join(DROPS))
     print(f"python client flow: ok ({len(seen)} polls, progress {seen[0]} -> {seen[-1]})")
 
 

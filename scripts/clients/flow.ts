@@ -10,6 +10,8 @@ type Client = ReturnType<typeof createClient<paths>>;
 
 const TERMINAL = new Set(["succeeded", "failed", "cancelled"]);
 const DEADLINE_MS = 600_000;
+// Progress drops found while polling; checked after the rest of the flow so one run shows every failure.
+const drops: string[] = [];
 
 function check(cond: unknown, what: string): asserts cond {
   if (!cond) {
@@ -34,8 +36,10 @@ async function pollToEnd(client: Client, jobId: string): Promise<{ job: Job; see
     check(data, `get job answered ${response.status}`);
     seen.push(Math.round(data.progress * 1e4) / 1e4);
     if (TERMINAL.has(data.status)) {
-      const drops = seen.flatMap((b, i) => (i > 0 && b < seen[i - 1] ? [[seen[i - 1], b]] : []));
-      check(drops.length === 0, `progress went down ${JSON.stringify(drops)} in the polled sequence ${JSON.stringify(seen)}`);
+      const down = seen.flatMap((b, i) => (i > 0 && b < seen[i - 1] ? [[seen[i - 1], b]] : []));
+      if (down.length > 0) {
+        drops.push(`job ${jobId}: progress went down ${JSON.stringify(down)} in the polled sequence ${JSON.stringify(seen)}`);
+      }
       return { job: data, seen };
     }
     check(Date.now() - start < DEADLINE_MS, `job ${jobId} still ${data.status} after ${DEADLINE_MS} ms`);
@@ -96,7 +100,11 @@ async function main(): Promise<void> {
   await download(client, end);
   await remove(client, await cancel(client, capture.id));
   await remove(client, job.id);
+  check(drops.length === 0, `everything else passed, but ${drops.join("; ")}`);
   console.log(`typescript client flow: ok (${seen.length} polls, progress ${seen[0]} -> ${seen[seen.length - 1]})`);
 }
 
-await main();
+await main().catch((e: unknown) => {
+  console.error(e instanceof Error ? e.message : e);
+  process.exit(1);
+});

@@ -26,18 +26,18 @@ trap 'stop_server; rm -rf "$WORK"' EXIT
 
 # Starts a server on a fresh data dir named $1 and sets BASE to its URL.
 start_server() {
-    local data="$WORK/$1"
+    local data="$WORK/$1" log="$WORK/$1.log"
     mkdir -p "$data"
     "$BIN" serve --bind 127.0.0.1:0 --data-dir "$data" --database-url "sqlite://$data/recmv.db" \
-        --workers 1 > "$data/stdout" 2> "$data/stderr" &
+        --workers 1 > "$log.stdout" 2> "$log.stderr" &
     SERVER_PID=$!
     BASE=
     for _ in $(seq 1 100); do
-        BASE=$(sed -n 's/^recmv listening on //p' "$data/stdout")
+        BASE=$(sed -n 's/^recmv listening on //p' "$log.stdout")
         [ -n "$BASE" ] && return 0
         sleep 0.1
     done
-    echo "server did not start:"; cat "$data/stderr"; exit 1
+    echo "server did not start:"; cat "$log.stderr"; exit 1
 }
 
 # A small synthetic capture, zipped with its files at the archive's root.
@@ -57,10 +57,13 @@ cp "$HERE/flow.ts" "$OUT/ts/"
 npx --no-install tsc --strict --target es2022 --module nodenext --moduleResolution nodenext --types node \
     --outDir "$OUT/ts" "$OUT/ts/flow.ts"
 
+# Both flows run even when the first fails, so one run says what each client meets.
+FAILED=0
 start_server python
-PYTHONPATH="$OUT/python" "$VENV/bin/python" "$HERE/flow.py" "$BASE" "$ARCHIVE"
+PYTHONPATH="$OUT/python" "$VENV/bin/python" "$HERE/flow.py" "$BASE" "$ARCHIVE" || FAILED=1
 stop_server
 
 start_server ts
-node "$OUT/ts/flow.js" "$BASE" "$ARCHIVE"
+node "$OUT/ts/flow.js" "$BASE" "$ARCHIVE" || FAILED=1
 stop_server
+exit "$FAILED"
