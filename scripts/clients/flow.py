@@ -65,6 +65,14 @@ def download(client, job):
     check(isinstance(report, File), f"report.json answered {short(report)}")
     doc = json.loads(report.payload.read())
     check(isinstance(doc, dict) and doc, "report.json is not a JSON object")
+    # A name with a slash: the client escapes it into one path segment, the server decodes it.
+    obj = next((n for n in names if n.startswith("canonical/") and n.endswith(".obj")), None)
+    check(obj, f"no canonical/*.obj among the artifacts {names}")
+    mesh = job_artifact.sync(job.id, obj, client=client)
+    check(isinstance(mesh, File), f"{obj} answered {short(mesh)}")
+    lines = mesh.payload.read().decode().splitlines()
+    has = lambda tag: any(x.startswith(tag) for x in lines)  # noqa: E731
+    check(has("v ") and has("f "), f"{obj} has no vertex and face lines")
 
 
 def cancel(client, capture_id):

@@ -38,7 +38,8 @@ async function pollToEnd(client: Client, jobId: string): Promise<{ job: Job; see
     if (TERMINAL.has(data.status)) {
       const down = seen.flatMap((b, i) => (i > 0 && b < seen[i - 1] ? [[seen[i - 1], b]] : []));
       if (down.length > 0) {
-        drops.push(`job ${jobId}: progress went down ${JSON.stringify(down)} in the polled sequence ${JSON.stringify(seen)}`);
+        const sequence = JSON.stringify(seen);
+        drops.push(`job ${jobId}: progress went down ${JSON.stringify(down)} in the polled sequence ${sequence}`);
       }
       return { job: data, seen };
     }
@@ -63,6 +64,17 @@ async function download(client: Client, job: Job): Promise<void> {
   check(report.data !== undefined, `report.json answered ${report.response.status}`);
   const doc: unknown = JSON.parse(report.data);
   check(typeof doc === "object" && doc !== null && Object.keys(doc).length > 0, "report.json is not a JSON object");
+  // A name with a slash: openapi-fetch escapes it into one path segment, the server decodes it.
+  const obj = names.find((n) => n.startsWith("canonical/") && n.endsWith(".obj"));
+  check(obj, `no canonical/*.obj among the artifacts ${names}`);
+  const mesh = await client.GET("/v1/jobs/{job_id}/artifacts/{name}", {
+    params: { path: { ...path, name: obj } },
+    parseAs: "text",
+  });
+  check(mesh.data !== undefined, `${obj} answered ${mesh.response.status}`);
+  const lines = mesh.data.split("\n");
+  const has = (tag: string) => lines.some((l) => l.startsWith(tag));
+  check(has("v ") && has("f "), `${obj} has no vertex and face lines`);
 }
 
 async function cancel(client: Client, captureId: string): Promise<string> {
