@@ -28,6 +28,8 @@ trap 'stop_server; rm -rf "$WORK"' EXIT
 start_server() {
     local data="$WORK/$1" log="$WORK/$1.log"
     mkdir -p "$data"
+    # Made before the server starts: the loop below may read the log before the shell opens it.
+    : > "$log.stdout"
     "$BIN" serve --bind 127.0.0.1:0 --data-dir "$data" --database-url "sqlite://$data/recmv.db" \
         --workers 1 > "$log.stdout" 2> "$log.stderr" &
     SERVER_PID=$!
