@@ -22,6 +22,8 @@ trap cleanup EXIT
 
 # With keys, so the auth checks (missing and bad keys) are exercised too.
 echo "st-key schemathesis" > "$WORK/keys"
+# Made before the server starts: the loop below may read the log before the shell opens it.
+: > "$WORK/stdout"
 "$BIN" serve --bind 127.0.0.1:0 --data-dir "$WORK/var" --database-url "sqlite://$WORK/var/recmv.db" \
     --api-keys "$WORK/keys" --max-upload-bytes 1000000 > "$WORK/stdout" 2> "$WORK/stderr" &
 SERVER_PID=$!
