@@ -150,6 +150,33 @@ paths:
         "404": { $ref: "#/components/responses/NotFound" }
         "500": { $ref: "#/components/responses/Internal" }
         "503": { $ref: "#/components/responses/Unavailable" }
+    delete:
+      tags: [captures]
+      operationId: deleteCapture
+      summary: Remove the capture, its finished jobs and their artifacts.
+      description: |
+        Refused with 409 while a queued or running job uses the capture (cancel it or let it finish).
+        The capture's finished jobs are deleted with it, events and artifacts included. The stored bytes
+        are freed once no capture of any tenant has the same content. A capture that no job uses also
+        expires on its own, as long after its upload as finished jobs are kept (`--artifact-retention-secs`).
+      responses:
+        "204":
+          description: Deleted.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "409":
+          description: "`capture-in-use`: a queued or running job uses the capture."
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
+        "429": { $ref: "#/components/responses/TooManyRequests" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
   /v1/jobs:
     post:
       tags: [jobs]
@@ -496,6 +523,19 @@ components:
     Internal:
       description: "`internal` (logged; no details), `capture-io`, `capture-write`."
       headers:
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+    TooManyRequests:
+      description: |
+        `rate-limited`: the API key's tenant is over the server's request rate (`--rate-limit-per-second`,
+        `--rate-limit-burst`; unlimited unless set). Any `/v1` route may answer it; retry after
+        `Retry-After` seconds.
+      headers:
+        Retry-After:
+          description: Whole seconds, at least 1, until the tenant may send again.
+          schema: { type: integer, minimum: 1 }
         x-request-id: { $ref: "#/components/headers/RequestId" }
       content:
         application/problem+json:

@@ -570,6 +570,7 @@ impl Jobs {
                 }
                 Err(e) => tracing::error!(error = %e, "retention sweep failed"),
             }
+            crate::store::expire_captures(self.store.as_ref(), &self.files, before).await;
         }
     }
 

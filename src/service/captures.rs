@@ -1,5 +1,6 @@
 //! Capture uploads: the body streams to a temp file (hashed as it goes), is validated by the capture
 //! loader off the async runtime, then moved into place under its content hash; any failure leaves nothing.
+//! Deleting a capture takes its finished jobs along and frees its file once no tenant's capture shares it.
 
 use std::path::PathBuf;
 
@@ -16,7 +17,7 @@ use super::error::{ApiError, ApiResult};
 use super::extract::{ApiPath, Tenant};
 use crate::capture::{self, CaptureError, Limits};
 use crate::jobs::hex;
-use crate::store::{CaptureRecord, now_ms, rfc3339};
+use crate::store::{CaptureDeletion, CaptureRecord, now_ms, rfc3339};
 
 /// Media types an archive may be sent as; the format itself is read from the first bytes.
 const ACCEPTED: [&str; 6] = [
@@ -168,6 +169,8 @@ pub async fn create(
     .map_err(ApiError::Capture)?;
     let summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
 
+    // Held until the row is in: a delete of the last other capture of these bytes must not take the file.
+    let _held = app.files.capture_lock().lock().await;
     let files = app.files.clone();
     let (sha, fmt, upload) = (sha256.clone(), format.to_string(), path.clone());
     let adopted = tokio::task::spawn_blocking(move || files.adopt_capture(&upload, &sha, &fmt))
@@ -188,7 +191,7 @@ pub async fn create(
         Ok((stored, false)) => Ok(respond(StatusCode::OK, &stored)),
         Err(e) => {
             if adopted {
-                let _ = std::fs::remove_file(app.files.capture_path(&sha256, format));
+                let _ = app.files.remove_capture(&sha256, format);
             }
             Err(e.into())
         }
@@ -211,5 +214,24 @@ pub async fn get_one(
     match app.store.get_capture(&tenant.0, &id).await? {
         Some(c) => Ok(axum::Json(view(&c)).into_response()),
         None => Err(ApiError::NotFound(format!("no capture {id}"))),
+    }
+}
+
+pub async fn remove(
+    State(app): State<AppState>,
+    tenant: Tenant,
+    ApiPath(id): ApiPath<String>,
+) -> ApiResult<Response> {
+    match crate::store::delete_capture(app.store.as_ref(), &app.files, &tenant.0, &id, false).await? {
+        CaptureDeletion::Deleted { capture, jobs, .. } => {
+            tracing::info!(capture = %capture.id, jobs = jobs.len(), "capture deleted");
+            Ok(StatusCode::NO_CONTENT.into_response())
+        }
+        CaptureDeletion::NotFound => Err(ApiError::NotFound(format!("no capture {id}"))),
+        CaptureDeletion::InUse(jobs) => Err(ApiError::CaptureInUse(format!(
+            "capture {id} is used by {} queued or running job(s) ({}); cancel or wait for them, then delete",
+            jobs.len(),
+            jobs.join(", ")
+        ))),
     }
 }

@@ -15,9 +15,9 @@ pub struct ServeConfig {
     /// Folder for captures, artifacts and checkpoints.
     #[arg(long, env = "RECMV_DATA_DIR", default_value = "./var")]
     pub data_dir: PathBuf,
-    /// SQLite database URL.
-    #[arg(long, env = "RECMV_DATABASE_URL", default_value = "sqlite://./var/recmv.db")]
-    pub database_url: String,
+    /// SQLite database URL (default: `recmv.db` inside --data-dir).
+    #[arg(long, env = "RECMV_DATABASE_URL")]
+    pub database_url: Option<String>,
     /// Jobs that may run at once.
     #[arg(long, env = "RECMV_WORKERS", default_value_t = 2)]
     pub workers: usize,
@@ -33,12 +33,19 @@ pub struct ServeConfig {
     /// Largest uncompressed capture in bytes (zip bombs stop here).
     #[arg(long, env = "RECMV_MAX_CAPTURE_BYTES", default_value_t = 8 << 30)]
     pub max_capture_bytes: u64,
-    /// Seconds a finished job and its artifacts are kept (0 = forever).
+    /// Seconds a finished job and its artifacts are kept (0 = forever); a capture no job uses is kept as
+    /// long after its upload.
     #[arg(long, env = "RECMV_ARTIFACT_RETENTION_SECS", default_value_t = 7 * 24 * 3600)]
     pub artifact_retention_secs: u64,
     /// File of API keys, one `KEY TENANT` per line; when set every /v1 route needs `Authorization: Bearer KEY`.
     #[arg(long, env = "RECMV_API_KEYS")]
     pub api_keys: Option<PathBuf>,
+    /// Requests per second each tenant may make to /v1 routes, refilled continuously (0 = unlimited).
+    #[arg(long, env = "RECMV_RATE_LIMIT_PER_SECOND", default_value_t = 0)]
+    pub rate_limit_per_second: u32,
+    /// Requests a tenant may make at once before the per-second rate applies (0 = the per-second rate).
+    #[arg(long, env = "RECMV_RATE_LIMIT_BURST", default_value_t = 0)]
+    pub rate_limit_burst: u32,
     /// Origins allowed by CORS (comma separated), e.g. a dashboard's `https://dash.example.com`.
     #[arg(long, env = "RECMV_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,

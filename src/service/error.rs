@@ -43,6 +43,10 @@ pub enum ApiError {
     ArtifactNotReady(String),
     #[error("the range is outside the {0} bytes of the artifact")]
     RangeNotSatisfiable(u64),
+    #[error("this API key's tenant is over its request rate; retry after {0} s")]
+    RateLimited(u64),
+    #[error("{0}")]
+    CaptureInUse(String),
     #[error("the server is at its limit of concurrent requests; retry shortly")]
     Overloaded,
     #[error("the request took longer than the server's timeout")]
@@ -165,6 +169,12 @@ impl ApiError {
                 "range-not-satisfiable",
                 "Range not satisfiable",
             ),
+            CaptureInUse(_) => (
+                StatusCode::CONFLICT,
+                "capture-in-use",
+                "A queued or running job uses the capture",
+            ),
+            RateLimited(_) => (StatusCode::TOO_MANY_REQUESTS, "rate-limited", "Too many requests"),
             Overloaded => (StatusCode::SERVICE_UNAVAILABLE, "overloaded", "Server overloaded"),
             Timeout => (StatusCode::SERVICE_UNAVAILABLE, "timeout", "Request timed out"),
             NotReady(_) => (StatusCode::SERVICE_UNAVAILABLE, "not-ready", "Not ready"),
@@ -227,6 +237,9 @@ impl IntoResponse for ApiError {
                 if let Ok(v) = HeaderValue::from_str(&format!("bytes */{len}")) {
                     headers.insert(header::CONTENT_RANGE, v);
                 }
+            }
+            ApiError::RateLimited(secs) => {
+                headers.insert(header::RETRY_AFTER, HeaderValue::from(*secs));
             }
             ApiError::Overloaded | ApiError::Timeout | ApiError::NotReady(_) => {
                 headers.insert(header::RETRY_AFTER, HeaderValue::from_static("1"));

@@ -195,6 +195,12 @@ pub async fn create(
         CreateOutcome::Created(j) => (j, false),
         CreateOutcome::Replayed(j) => (j, true),
         CreateOutcome::KeyReused => return Err(ApiError::IdempotencyKeyReused),
+        CreateOutcome::NoCapture => {
+            return Err(ApiError::UnknownCapture(format!(
+                "capture {:?} was deleted while the job was being created",
+                capture.id
+            )));
+        }
     };
     if !replayed {
         tracing::info!(job = %job.id, capture = %job.capture_id, threads, "job queued");

@@ -13,6 +13,7 @@ mod error;
 mod events;
 mod extract;
 mod jobs_api;
+mod limits;
 mod ops;
 
 use std::sync::Arc;
@@ -49,6 +50,18 @@ pub enum ServeError {
     Config(#[from] ConfigError),
     #[error("{0}")]
     Store(#[from] StoreError),
+    #[error("the data folder {path} (--data-dir) is not usable: {source}")]
+    DataDir {
+        path: String,
+        #[source]
+        source: StoreError,
+    },
+    #[error("opening the database {what}: {source}")]
+    Database {
+        what: String,
+        #[source]
+        source: StoreError,
+    },
     #[error("body model: {0}")]
     Body(#[from] crate::body::BodyError),
     #[error("{what}: {source}")]
@@ -71,6 +84,8 @@ pub struct Inner {
     store: Arc<dyn JobStore>,
     files: Arc<dyn ArtifactStore>,
     jobs: Arc<Jobs>,
+    /// Per-tenant request rate on /v1; `None` when unlimited.
+    limiter: Option<limits::TenantLimiter>,
     /// Uploads are validated here, one at a time, so validation never takes a running job's cores.
     validation_pool: Arc<rayon::ThreadPool>,
     http_latency: Histogram,
@@ -107,6 +122,12 @@ fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
             "/v1/captures/{capture_id}",
             Short,
             get(captures::get_one),
+        ),
+        (
+            Method::DELETE,
+            "/v1/captures/{capture_id}",
+            Short,
+            delete(captures::remove),
         ),
         (Method::POST, "/v1/jobs", Short, post(jobs_api::create)),
         (Method::GET, "/v1/jobs", Short, get(jobs_api::list)),
@@ -204,10 +225,12 @@ pub fn router(state: AppState) -> Router {
             ),
             Group::Ops => r,
         };
+        // Route layers added later run first: authenticate finds the tenant the throttle counts against.
         let r = if group == Group::Ops {
             r
         } else {
-            r.route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
+            r.route_layer(middleware::from_fn_with_state(state.clone(), limits::throttle))
+                .route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
         };
         app = app.merge(r);
     }
@@ -315,16 +338,31 @@ async fn method_not_allowed(req: Request) -> ApiError {
     ApiError::MethodNotAllowed(req.method().to_string())
 }
 
+/// The configured database, else `recmv.db` in the data folder; a failure names which one.
+async fn open_database(config: &ServeConfig) -> Result<SqliteStore, ServeError> {
+    let (what, opened) = match &config.database_url {
+        Some(url) => (format!("{url} (--database-url)"), SqliteStore::open(url).await),
+        None => {
+            let path = config.data_dir.join("recmv.db");
+            (path.display().to_string(), SqliteStore::open_file(&path).await)
+        }
+    };
+    opened.map_err(|source| ServeError::Database { what, source })
+}
+
 /// Builds the state: database (migrated), files, body model, and the started queue.
 pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
     config.check()?;
     let keys = config.keys()?;
     std::fs::create_dir_all(&config.data_dir).map_err(|source| ServeError::Io {
-        what: format!("creating {}", config.data_dir.display()),
+        what: format!("creating the data folder {}", config.data_dir.display()),
         source,
     })?;
-    let store = SqliteStore::open(&config.database_url).await?;
-    let files = FsArtifacts::open(&config.data_dir)?;
+    let files = FsArtifacts::open(&config.data_dir).map_err(|source| ServeError::DataDir {
+        path: config.data_dir.display().to_string(),
+        source,
+    })?;
+    let store = open_database(&config).await?;
     let body_path = config.body_model.clone();
     let body = tokio::task::spawn_blocking(move || BodyModel::resolve(body_path.as_deref()))
         .await
@@ -352,6 +390,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
     let store: Arc<dyn JobStore> = Arc::new(store);
     let files: Arc<dyn ArtifactStore> = Arc::new(files);
     let jobs = Jobs::new(store.clone(), files.clone(), Arc::new(body), jobs_config);
+    let limiter = limits::TenantLimiter::new(config.rate_limit_per_second, config.rate_limit_burst);
     let validation_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .thread_name(|i| format!("validate-{i}"))
@@ -362,6 +401,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         store,
         files,
         jobs,
+        limiter,
         validation_pool: Arc::new(validation_pool),
         http_latency: Histogram::new(&[
             0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0,

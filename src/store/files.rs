@@ -8,6 +8,7 @@ use super::{ArtifactStore, StoreError, StoreResult};
 /// Layout: `captures/<sha256>.<zip|tar.gz>`, `jobs/<id>/attempt-<n>/...`, `jobs/<id>/checkpoints/`, `tmp/`.
 pub struct FsArtifacts {
     root: PathBuf,
+    capture_lock: tokio::sync::Mutex<()>,
 }
 
 impl FsArtifacts {
@@ -18,7 +19,12 @@ impl FsArtifacts {
         }
         let store = FsArtifacts {
             root: root.to_path_buf(),
+            capture_lock: tokio::sync::Mutex::new(()),
         };
+        // An existing folder may still be unwritable: find out now rather than at the first upload.
+        let probe = store.upload_path();
+        std::fs::write(&probe, b"").map_err(StoreError::io(&probe))?;
+        std::fs::remove_file(&probe).map_err(StoreError::io(&probe))?;
         // Uploads cut off by a crash are garbage: nothing references a file in tmp/.
         let tmp = root.join("tmp");
         if let Ok(entries) = std::fs::read_dir(&tmp) {
@@ -53,6 +59,18 @@ impl ArtifactStore for FsArtifacts {
         }
         std::fs::rename(upload, &dest).map_err(StoreError::io(&dest))?;
         Ok(true)
+    }
+
+    fn remove_capture(&self, sha256: &str, format: &str) -> StoreResult<()> {
+        let path = self.capture_path(sha256, format);
+        match std::fs::remove_file(&path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(StoreError::io(&path)(e)),
+            _ => Ok(()),
+        }
+    }
+
+    fn capture_lock(&self) -> &tokio::sync::Mutex<()> {
+        &self.capture_lock
     }
 
     fn attempt_dir(&self, job_id: &str, attempt: i64) -> PathBuf {
@@ -125,5 +143,17 @@ mod tests {
         assert!(!store.adopt_capture(&up2, "abc", "zip").unwrap());
         assert!(!up.exists() && !up2.exists());
         assert!(store.capture_path("abc", "zip").exists());
+        store.remove_capture("abc", "zip").unwrap();
+        assert!(!store.capture_path("abc", "zip").exists());
+        store.remove_capture("abc", "zip").unwrap();
+    }
+
+    #[test]
+    fn an_unusable_folder_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plain-file");
+        std::fs::write(&file, b"x").unwrap();
+        let err = FsArtifacts::open(&file.join("data")).err().unwrap().to_string();
+        assert!(err.contains("plain-file"), "{err}");
     }
 }

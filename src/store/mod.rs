@@ -2,6 +2,7 @@
 //! SQLite and files on disk today; PostgreSQL and an object store are further implementations of the same traits.
 
 pub mod files;
+mod removal;
 pub mod sqlite;
 
 use std::fmt;
@@ -13,6 +14,7 @@ use std::str::FromStr;
 use serde::Serialize;
 
 pub use files::FsArtifacts;
+pub use removal::{delete_capture, expire_captures};
 pub use sqlite::SqliteStore;
 
 #[derive(Debug, thiserror::Error)]
@@ -112,6 +114,21 @@ pub struct CaptureRecord {
     pub created_at: i64,
 }
 
+/// The answer to deleting a capture.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CaptureDeletion {
+    NotFound,
+    /// Jobs (ids, oldest first) that keep it: queued or running ones, or any at all for an expiry.
+    InUse(Vec<String>),
+    Deleted {
+        capture: CaptureRecord,
+        /// The capture's finished jobs, deleted with it; their files are to go too.
+        jobs: Vec<String>,
+        /// No capture row of any tenant refers to the same bytes any more: the file is to go.
+        file_unreferenced: bool,
+    },
+}
+
 /// What a job creation writes.
 #[derive(Debug, Clone)]
 pub struct NewJob {
@@ -179,6 +196,8 @@ pub enum CreateOutcome {
     Replayed(JobRecord),
     /// The key was used before with another body.
     KeyReused,
+    /// The capture was deleted while the job was being created.
+    NoCapture,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -226,6 +245,16 @@ pub trait JobStore: Send + Sync {
     /// Inserts the capture, or answers the tenant's existing one with the same content; `true` when new.
     fn put_capture(&self, capture: CaptureRecord) -> StoreFuture<'_, (CaptureRecord, bool)>;
     fn get_capture<'a>(&'a self, tenant: &'a str, id: &'a str) -> StoreFuture<'a, Option<CaptureRecord>>;
+    /// Deletes a tenant's capture with its finished jobs (their events and artifact rows) in one
+    /// transaction, unless a queued or running job uses it; with `idle_only` any job at all keeps it.
+    fn delete_capture<'a>(
+        &'a self,
+        tenant: &'a str,
+        id: &'a str,
+        idle_only: bool,
+    ) -> StoreFuture<'a, CaptureDeletion>;
+    /// (id, tenant) of captures created before `before` that no job refers to, oldest first.
+    fn idle_captures_before(&self, before: i64, limit: i64) -> StoreFuture<'_, Vec<(String, String)>>;
 
     /// Creates a job with its first event; with an idempotency key `(key, fingerprint)` the same key and
     /// body answer the first job.
@@ -307,6 +336,11 @@ pub trait ArtifactStore: Send + Sync {
     fn capture_path(&self, sha256: &str, format: &str) -> PathBuf;
     /// Moves a validated upload into place; `false` when the same content was already there.
     fn adopt_capture(&self, upload: &std::path::Path, sha256: &str, format: &str) -> StoreResult<bool>;
+    /// Removes an accepted capture's file; nothing to do when it is gone already.
+    fn remove_capture(&self, sha256: &str, format: &str) -> StoreResult<()>;
+    /// Held while a capture file is adopted or removed along with its rows, so that removing the last
+    /// row of some bytes never takes the file an upload of the same bytes is being accepted with.
+    fn capture_lock(&self) -> &tokio::sync::Mutex<()>;
     /// The folder an attempt writes its artifacts into.
     fn attempt_dir(&self, job_id: &str, attempt: i64) -> PathBuf;
     /// Stage checkpoints, shared by a job's attempts so a re-run resumes after the last finished stage.

@@ -10,8 +10,8 @@ use sqlx::sqlite::{
 use sqlx::{Row, Sqlite, Transaction};
 
 use super::{
-    ArtifactRecord, CancelOutcome, CaptureRecord, CreateOutcome, EventRecord, Finish, JobRecord, JobStatus,
-    JobStore, NewJob, Reaped, StoreError, StoreFuture, StoreResult,
+    ArtifactRecord, CancelOutcome, CaptureDeletion, CaptureRecord, CreateOutcome, EventRecord, Finish,
+    JobRecord, JobStatus, JobStore, NewJob, Reaped, StoreError, StoreFuture, StoreResult,
 };
 
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
@@ -47,7 +47,16 @@ macro_rules! job_returning {
 impl SqliteStore {
     /// Opens (creating it if needed) the database at `url`, in WAL mode, and applies the migrations.
     pub async fn open(url: &str) -> StoreResult<SqliteStore> {
-        let options = SqliteConnectOptions::from_str(url)?
+        SqliteStore::connect(SqliteConnectOptions::from_str(url)?).await
+    }
+
+    /// Opens the database file at `path`, as `open` does; a path needs no URL escaping.
+    pub async fn open_file(path: &std::path::Path) -> StoreResult<SqliteStore> {
+        SqliteStore::connect(SqliteConnectOptions::new().filename(path)).await
+    }
+
+    async fn connect(options: SqliteConnectOptions) -> StoreResult<SqliteStore> {
+        let options = options
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             // WAL + NORMAL loses nothing on a process crash (kill -9); only an OS crash can lose the
@@ -537,6 +546,72 @@ impl SqliteStore {
     }
 }
 
+impl SqliteStore {
+    async fn delete_capture_inner(
+        &self,
+        tenant: &str,
+        id: &str,
+        idle_only: bool,
+    ) -> StoreResult<CaptureDeletion> {
+        let mut tx = self.pool.begin().await?;
+        // A write first: from here the transaction holds SQLite's write lock, so no job can be created for
+        // the capture between the check below and the delete.
+        let row = sqlx::query(
+            "UPDATE capture SET updated_at = ? WHERE capture_id = ? AND tenant = ? \
+             RETURNING capture_id, tenant, sha256, format, bytes, summary, created_at",
+        )
+        .bind(super::now_ms())
+        .bind(id)
+        .bind(tenant)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some(row) = row else {
+            tx.rollback().await?;
+            return Ok(CaptureDeletion::NotFound);
+        };
+        let capture = capture_from_row(&row)?;
+        let users = sqlx::query(
+            "SELECT job_id FROM job WHERE capture_id = ? AND (? OR status IN ('queued', 'running')) ORDER BY seq",
+        )
+        .bind(id)
+        .bind(idle_only)
+        .fetch_all(&mut *tx)
+        .await?;
+        if !users.is_empty() {
+            tx.rollback().await?;
+            let ids = users
+                .iter()
+                .map(|r| r.try_get("job_id"))
+                .collect::<Result<_, _>>()?;
+            return Ok(CaptureDeletion::InUse(ids));
+        }
+        // Events, artifact rows and idempotency keys go with each job (ON DELETE CASCADE).
+        let jobs = sqlx::query("DELETE FROM job WHERE capture_id = ? RETURNING job_id")
+            .bind(id)
+            .fetch_all(&mut *tx)
+            .await?
+            .iter()
+            .map(|r| r.try_get("job_id"))
+            .collect::<Result<Vec<String>, _>>()?;
+        sqlx::query("DELETE FROM capture WHERE capture_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        let others: i64 = sqlx::query("SELECT COUNT(*) AS n FROM capture WHERE sha256 = ? AND format = ?")
+            .bind(&capture.sha256)
+            .bind(&capture.format)
+            .fetch_one(&mut *tx)
+            .await?
+            .try_get("n")?;
+        tx.commit().await?;
+        Ok(CaptureDeletion::Deleted {
+            capture,
+            jobs,
+            file_unreferenced: others == 0,
+        })
+    }
+}
+
 impl JobStore for SqliteStore {
     fn ping(&self) -> StoreFuture<'_, ()> {
         Box::pin(async move {
@@ -588,6 +663,32 @@ impl JobStore for SqliteStore {
         })
     }
 
+    fn delete_capture<'a>(
+        &'a self,
+        tenant: &'a str,
+        id: &'a str,
+        idle_only: bool,
+    ) -> StoreFuture<'a, CaptureDeletion> {
+        Box::pin(self.delete_capture_inner(tenant, id, idle_only))
+    }
+
+    fn idle_captures_before(&self, before: i64, limit: i64) -> StoreFuture<'_, Vec<(String, String)>> {
+        Box::pin(async move {
+            let rows = sqlx::query(
+                "SELECT capture_id, tenant FROM capture c WHERE created_at < ? \
+                 AND NOT EXISTS (SELECT 1 FROM job j WHERE j.capture_id = c.capture_id) \
+                 ORDER BY created_at LIMIT ?",
+            )
+            .bind(before)
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?;
+            rows.iter()
+                .map(|r| Ok((r.try_get("capture_id")?, r.try_get("tenant")?)))
+                .collect()
+        })
+    }
+
     fn create_job(
         &self,
         job: NewJob,
@@ -599,6 +700,9 @@ impl JobStore for SqliteStore {
                 // Two requests with one new key raced; the loser answers as a replay of the winner.
                 Err(StoreError::Db(sqlx::Error::Database(e))) if e.is_unique_violation() => {
                     self.create_job_inner(retry.0, retry.1).await
+                }
+                Err(StoreError::Db(sqlx::Error::Database(e))) if e.is_foreign_key_violation() => {
+                    Ok(CreateOutcome::NoCapture)
                 }
                 other => other,
             }
@@ -935,6 +1039,63 @@ mod tests {
         // Finishing again, even with the right attempt, changes nothing: the job ended once.
         assert_eq!(store.finish(&id, 2, Finish::Cancelled, 43).await.unwrap(), None);
         assert_eq!(store.get_job("other", &id).await.unwrap(), None);
+    }
+
+    #[tokio::test]
+    async fn captures_in_use_stay_and_the_last_of_some_bytes_frees_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, id) = store_with_job(dir.path(), 1).await;
+        let twin = CaptureRecord {
+            id: "cap_2".into(),
+            tenant: "u".into(),
+            sha256: "00".into(),
+            format: "zip".into(),
+            bytes: 1,
+            summary: serde_json::json!({}),
+            created_at: 5,
+        };
+        store.put_capture(twin).await.unwrap();
+        // cap_1 has a job; cap_2 none, and only what was uploaded before the cutoff is idle.
+        assert_eq!(
+            store.idle_captures_before(6, 10).await.unwrap(),
+            [("cap_2".to_string(), "u".to_string())]
+        );
+        assert!(store.idle_captures_before(5, 10).await.unwrap().is_empty());
+        let gone = |s: &SqliteStore, t: &'static str, c: &'static str, idle| {
+            let s = s.clone();
+            async move { s.delete_capture(t, c, idle).await.unwrap() }
+        };
+        assert_eq!(gone(&store, "u", "cap_1", false).await, CaptureDeletion::NotFound);
+        assert_eq!(
+            gone(&store, "t", "cap_1", false).await,
+            CaptureDeletion::InUse(vec![id.clone()])
+        );
+        store.claim("w", 1, 10).await.unwrap().unwrap();
+        let done = Finish::Succeeded { artifacts: vec![] };
+        store.finish(&id, 1, done, 11).await.unwrap().unwrap();
+        // A finished job does not block a delete, but it keeps an expiry off.
+        assert_eq!(
+            gone(&store, "t", "cap_1", true).await,
+            CaptureDeletion::InUse(vec![id.clone()])
+        );
+        match gone(&store, "t", "cap_1", false).await {
+            CaptureDeletion::Deleted {
+                capture,
+                jobs,
+                file_unreferenced,
+            } => {
+                assert_eq!((capture.id.as_str(), jobs), ("cap_1", vec![id.clone()]));
+                assert!(!file_unreferenced, "cap_2 still has the bytes");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(store.get_job("t", &id).await.unwrap(), None);
+        assert!(store.events_after(&id, 0, 10).await.unwrap().is_empty());
+        assert!(matches!(
+            gone(&store, "u", "cap_2", true).await,
+            CaptureDeletion::Deleted { jobs, file_unreferenced: true, .. } if jobs.is_empty()
+        ));
+        assert_eq!(store.get_capture("u", "cap_2").await.unwrap(), None);
     }
 
     #[tokio::test]

@@ -25,12 +25,14 @@ impl Server {
     /// Starts `recmv serve` on 127.0.0.1:0 with its data and database under `data`.
     pub fn start(data: &Path, extra: &[&str]) -> Server {
         let db = format!("sqlite://{}", data.join("recmv.db").display());
-        let mut child = Command::new(env!("CARGO_BIN_EXE_recmv"))
-            .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
-            .arg(data)
-            .args(["--database-url", &db, "--total-threads", "2"])
-            .args(extra)
-            .env("RUST_LOG", "warn")
+        let mut cmd = serve_command(data);
+        cmd.args(["--database-url", &db]).args(extra);
+        Server::launch(cmd, data)
+    }
+
+    /// Spawns `cmd` (a `serve_command`) and waits for the line saying where it listens.
+    pub fn launch(mut cmd: Command, data: &Path) -> Server {
+        let mut child = cmd
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -63,6 +65,23 @@ impl Server {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// A key file of two tenants, `alice` (key `key-alice`) and `bob` (key `key-bob`), in `dir`.
+pub fn two_tenant_keys(dir: &Path) -> PathBuf {
+    let keys = dir.join("keys");
+    std::fs::write(&keys, "key-alice alice\nkey-bob bob\n").unwrap();
+    keys
+}
+
+/// `recmv serve` on 127.0.0.1:0 with its data under `data`, two threads, and quiet logs.
+pub fn serve_command(data: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_recmv"));
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
+        .arg(data)
+        .args(["--total-threads", "2"])
+        .env("RUST_LOG", "warn");
+    cmd
 }
 
 impl Drop for Server {
