@@ -2,9 +2,10 @@
 //! The root composes: the route table, shared layers, the state; resources live in their own modules.
 //!
 //! Layers: every request gets an `x-request-id` (kept from the client or made), a tracing span carrying
-//! it, CORS for the configured origins and a latency observation. Short routes also get a timeout and a
-//! global concurrency limit that sheds load with 503; uploads and streams (SSE, downloads) get their own
-//! limits and no timeout, so neither is ever cut off while in progress.
+//! it, CORS for the configured origins and a latency observation; /v1 routes are authenticated, then rate
+//! limited per tenant. Short routes also get a timeout and a global concurrency limit that sheds load
+//! with 503; uploads and streams (SSE, downloads) get their own limits and no timeout, so neither is ever
+//! cut off while in progress.
 
 mod artifacts;
 mod captures;
@@ -48,8 +49,6 @@ pub const JSON_LIMIT: usize = 64 * 1024;
 pub enum ServeError {
     #[error("{0}")]
     Config(#[from] ConfigError),
-    #[error("{0}")]
-    Store(#[from] StoreError),
     #[error("the data folder {path} (--data-dir) is not usable: {source}")]
     DataDir {
         path: String,
