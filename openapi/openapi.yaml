@@ -93,19 +93,21 @@ paths:
         Bodies over the server's upload limit answer 413.
       requestBody:
         required: true
+        description: |
+          The archive's bytes. Any of these media types is accepted; the format is read from the content.
         content:
           application/zip:
-            schema: { type: string, contentMediaType: application/zip }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/gzip:
-            schema: { type: string, contentMediaType: application/gzip }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/x-gzip:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/x-zip-compressed:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/x-tar+gzip:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
           application/octet-stream:
-            schema: { type: string }
+            schema: { $ref: "#/components/schemas/Archive" }
       responses:
         "200":
           description: The same content was uploaded before; its capture.
@@ -148,6 +150,33 @@ paths:
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "404": { $ref: "#/components/responses/NotFound" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+    delete:
+      tags: [captures]
+      operationId: deleteCapture
+      summary: Remove the capture, its finished jobs and their artifacts.
+      description: |
+        Refused with 409 while a queued or running job uses the capture (cancel it or let it finish).
+        The capture's finished jobs are deleted with it, events and artifacts included. The stored bytes
+        are freed once no capture of any tenant has the same content. A capture that no job uses also
+        expires on its own, as long after its upload as finished jobs are kept (`--artifact-retention-secs`).
+      responses:
+        "204":
+          description: Deleted.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "409":
+          description: "`capture-in-use`: a queued or running job uses the capture."
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
+        "429": { $ref: "#/components/responses/TooManyRequests" }
         "500": { $ref: "#/components/responses/Internal" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /v1/jobs:
@@ -323,8 +352,8 @@ paths:
         - { $ref: "#/components/parameters/IfNoneMatch" }
         - { $ref: "#/components/parameters/IfRange" }
       responses:
-        "200": { $ref: "#/components/responses/Artifact" }
-        "206": { $ref: "#/components/responses/ArtifactPart" }
+        "200": { $ref: "#/components/responses/Glb" }
+        "206": { $ref: "#/components/responses/GlbPart" }
         "304": { $ref: "#/components/responses/NotModified" }
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
@@ -376,6 +405,19 @@ components:
     CaptureLocation:
       description: The capture's URL.
       schema: { type: string }
+    ETag:
+      description: The content's sha256, quoted (strong).
+      schema: { type: string }
+    AcceptRanges:
+      schema: { type: string, enum: [bytes] }
+    ContentLength:
+      schema: { type: integer, minimum: 0 }
+    ContentRange:
+      description: "`bytes START-END/LENGTH`."
+      schema: { type: string }
+    ContentDisposition:
+      description: "`attachment; filename=\"NAME\"` with the artifact's file name."
+      schema: { type: string }
   parameters:
     JobId:
       name: job_id
@@ -404,30 +446,67 @@ components:
       required: false
       schema: { type: string }
   responses:
+    Glb:
+      description: The whole binary glTF.
+      headers:
+        ETag: { $ref: "#/components/headers/ETag" }
+        Accept-Ranges: { $ref: "#/components/headers/AcceptRanges" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
+        Content-Disposition: { $ref: "#/components/headers/ContentDisposition" }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
+    GlbPart:
+      description: One byte range of the binary glTF.
+      headers:
+        ETag: { $ref: "#/components/headers/ETag" }
+        Content-Range: { $ref: "#/components/headers/ContentRange" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
     Artifact:
-      description: The whole artifact, with its media type (model/gltf-binary, model/obj, application/zip, application/json).
+      description: |
+        The whole artifact, with its own media type: model/gltf-binary (`*.glb`), model/obj (`*.obj`),
+        application/zip (`*.zip`), application/json (`*.json`), application/octet-stream (anything else).
+        The bytes are the file as written; clients should read them as bytes, whatever the type.
       headers:
-        ETag: { description: The content's sha256, quoted (strong)., schema: { type: string } }
-        Accept-Ranges: { schema: { type: string, enum: [bytes] } }
-        Content-Length: { schema: { type: integer } }
+        ETag: { $ref: "#/components/headers/ETag" }
+        Accept-Ranges: { $ref: "#/components/headers/AcceptRanges" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
+        Content-Disposition: { $ref: "#/components/headers/ContentDisposition" }
         x-request-id: { $ref: "#/components/headers/RequestId" }
       content:
-        model/gltf-binary: { schema: { type: string, contentMediaType: model/gltf-binary } }
-        model/obj: { schema: { type: string } }
-        application/zip: { schema: { type: string } }
-        application/json: { schema: { type: object } }
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
+        model/obj:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/zip:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/octet-stream:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/json:
+          schema: { type: object, description: "report.json, curves.json: the file's JSON document." }
     ArtifactPart:
-      description: One byte range of the artifact.
+      description: One byte range of the artifact (bytes, whatever its media type).
       headers:
-        ETag: { schema: { type: string } }
-        Content-Range: { schema: { type: string } }
-        Content-Length: { schema: { type: integer } }
+        ETag: { $ref: "#/components/headers/ETag" }
+        Content-Range: { $ref: "#/components/headers/ContentRange" }
+        Content-Length: { $ref: "#/components/headers/ContentLength" }
         x-request-id: { $ref: "#/components/headers/RequestId" }
       content:
-        model/gltf-binary: { schema: { type: string } }
-        model/obj: { schema: { type: string } }
-        application/zip: { schema: { type: string } }
-        application/json: { schema: { type: string } }
+        model/gltf-binary:
+          schema: { $ref: "#/components/schemas/Binary" }
+        model/obj:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/zip:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/octet-stream:
+          schema: { $ref: "#/components/schemas/Binary" }
+        application/json:
+          schema: { $ref: "#/components/schemas/Binary" }
     NotModified:
       description: The client's copy (If-None-Match) is current.
       headers:
@@ -500,6 +579,19 @@ components:
       content:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
+    TooManyRequests:
+      description: |
+        `rate-limited`: the API key's tenant is over the server's request rate (`--rate-limit-per-second`,
+        `--rate-limit-burst`; unlimited unless set). Any `/v1` route may answer it; retry after
+        `Retry-After` seconds.
+      headers:
+        Retry-After:
+          description: Whole seconds, at least 1, until the tenant may send again.
+          schema: { type: integer, minimum: 1 }
+        x-request-id: { $ref: "#/components/headers/RequestId" }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
     Unavailable:
       description: "`overloaded`, `timeout`, `not-ready`; retry after `Retry-After` seconds."
       headers:
@@ -509,6 +601,14 @@ components:
         application/problem+json:
           schema: { $ref: "#/components/schemas/Problem" }
   schemas:
+    Archive:
+      type: string
+      format: binary
+      description: A capture archive (zip, or gzip-compressed tar), as raw bytes.
+    Binary:
+      type: string
+      format: binary
+      description: Raw bytes.
     Status:
       type: object
       required: [status]

@@ -69,16 +69,16 @@ impl std::str::FromStr for Preset {
     }
 }
 
-/// Each stage's share of a run's wall time, per preset, measured by `recmv demo --preset P` (60 frames at
-/// 512x512, 2 threads; the stage timings of its report.json). A stage not listed weighs as little as
-/// the least listed one.
+/// Each stage's share of a run's wall time, per preset, measured with `recmv demo --preset P` (60 frames at
+/// 512x512, 2 threads, the release build), as the mean of the rotate and walk motions' report.json stage
+/// timings. Curve fitting dominates; a stage not listed weighs as little as the least listed one.
 const STAGE_SHARES: [(&str, [f64; 3]); 5] = [
     // (stage, [preview, standard, high])
-    ("templates", [0.10, 0.05, 0.03]),
-    ("curves2d", [0.10, 0.07, 0.05]),
-    ("curves", [0.60, 0.75, 0.85]),
-    ("pose", [0.05, 0.03, 0.02]),
-    ("report", [0.15, 0.10, 0.05]),
+    ("templates", [0.098, 0.086, 0.092]),
+    ("curves2d", [0.031, 0.049, 0.051]),
+    ("curves", [0.848, 0.827, 0.814]),
+    ("pose", [0.012, 0.010, 0.005]),
+    ("report", [0.011, 0.028, 0.040]),
 ];
 
 /// The expected share of `stage` under `preset`.

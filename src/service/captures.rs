@@ -1,5 +1,6 @@
 //! Capture uploads: the body streams to the store's scratch area (hashed as it goes), is validated by the
 //! capture loader off the async runtime, then stored under its content hash; any failure leaves nothing.
+//! Deleting a capture takes its finished jobs along and frees its file once no tenant's capture shares it.
 
 use axum::body::Body;
 use axum::extract::State;
@@ -13,7 +14,7 @@ use super::error::{ApiError, ApiResult};
 use super::extract::{ApiPath, Tenant};
 use crate::capture::{self, CaptureError, Limits};
 use crate::jobs::hex;
-use crate::store::{CaptureRecord, now_ms, rfc3339};
+use crate::store::{CaptureDeletion, CaptureRecord, now_ms, rfc3339};
 
 /// Media types an archive may be sent as; the format itself is read from the first bytes.
 const ACCEPTED: [&str; 6] = [
@@ -147,6 +148,8 @@ pub async fn create(
         .map_err(ApiError::Capture)?;
     let summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
 
+    // Held until the row is in: a delete of the last other capture of these bytes must not take the object.
+    let _held = app.files.capture_lock().lock().await;
     let adopted = app.files.put_capture(&upload, &sha256, format).await?;
     drop(upload);
     let record = CaptureRecord {
@@ -186,5 +189,24 @@ pub async fn get_one(
     match app.store.get_capture(&tenant.0, &id).await? {
         Some(c) => Ok(axum::Json(view(&c)).into_response()),
         None => Err(ApiError::NotFound(format!("no capture {id}"))),
+    }
+}
+
+pub async fn remove(
+    State(app): State<AppState>,
+    tenant: Tenant,
+    ApiPath(id): ApiPath<String>,
+) -> ApiResult<Response> {
+    match crate::store::delete_capture(app.store.as_ref(), &app.files, &tenant.0, &id, false).await? {
+        CaptureDeletion::Deleted { capture, jobs, .. } => {
+            tracing::info!(capture = %capture.id, jobs = jobs.len(), "capture deleted");
+            Ok(StatusCode::NO_CONTENT.into_response())
+        }
+        CaptureDeletion::NotFound => Err(ApiError::NotFound(format!("no capture {id}"))),
+        CaptureDeletion::InUse(jobs) => Err(ApiError::CaptureInUse(format!(
+            "capture {id} is used by {} queued or running job(s) ({}); cancel or wait for them, then delete",
+            jobs.len(),
+            jobs.join(", ")
+        ))),
     }
 }

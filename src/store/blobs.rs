@@ -29,6 +29,7 @@ const PART: usize = 8 << 20;
 pub struct Blobs {
     store: Arc<dyn ObjectStore>,
     scratch: PathBuf,
+    capture_lock: tokio::sync::Mutex<()>,
 }
 
 /// What one uploaded file became.
@@ -48,6 +49,10 @@ impl Blobs {
         let store: Arc<dyn ObjectStore> = if url.scheme() == "file" {
             let dir = url.to_file_path().map_err(|_| StoreError::Url(url.to_string()))?;
             std::fs::create_dir_all(&dir).map_err(StoreError::io(&dir))?;
+            // An existing folder may still be unwritable: find out now rather than at the first upload.
+            let probe = dir.join(format!(".probe-{}", uuid::Uuid::new_v4().simple()));
+            std::fs::write(&probe, b"").map_err(StoreError::io(&probe))?;
+            std::fs::remove_file(&probe).map_err(StoreError::io(&probe))?;
             // Automatic cleanup removes folders a deletion left empty, so a pruned job keeps only its
             // published attempt's folder.
             Arc::new(LocalFileSystem::new_with_prefix(&dir)?.with_automatic_cleanup(true))
@@ -60,7 +65,14 @@ impl Blobs {
         Ok(Blobs {
             store,
             scratch: scratch.to_path_buf(),
+            capture_lock: tokio::sync::Mutex::new(()),
         })
+    }
+
+    /// Held while a capture object is stored or removed along with its rows, so that removing the last
+    /// row of some bytes never takes the object an upload of the same bytes is being accepted with.
+    pub fn capture_lock(&self) -> &tokio::sync::Mutex<()> {
+        &self.capture_lock
     }
 
     /// The store kept in a local data folder, with its scratch area outside it.
@@ -457,6 +469,15 @@ mod tests {
             std::fs::read(dir.path().join("jobs/j/checkpoints/curves.ckpt")).unwrap(),
             b"two"
         );
+    }
+
+    #[test]
+    fn an_unusable_folder_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("plain-file");
+        std::fs::write(&file, b"x").unwrap();
+        let err = Blobs::in_dir(&file.join("data")).err().unwrap().to_string();
+        assert!(err.contains("plain-file"), "{err}");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 pub mod blobs;
 pub mod failure;
+mod removal;
 pub mod request;
 pub mod scratch;
 pub mod sqlite;
@@ -16,6 +17,7 @@ use serde::Serialize;
 
 pub use blobs::{Blobs, ObjectCheckpoints, ObjectStream, Stored, scratch_for};
 pub use failure::JobFailure;
+pub use removal::{delete_capture, expire_captures};
 pub use request::{CaptureRef, JobOptions, JobRequest};
 pub use scratch::{ScratchDir, ScratchFile, Staging};
 pub use sqlite::SqliteStore;
@@ -121,6 +123,21 @@ pub struct CaptureRecord {
     pub created_at: i64,
 }
 
+/// The answer to deleting a capture.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CaptureDeletion {
+    NotFound,
+    /// Jobs (ids, oldest first) that keep it: queued or running ones, or any at all for an expiry.
+    InUse(Vec<String>),
+    Deleted {
+        capture: CaptureRecord,
+        /// The capture's finished jobs, deleted with it; their files are to go too.
+        jobs: Vec<String>,
+        /// No capture row of any tenant refers to the same bytes any more: the file is to go.
+        file_unreferenced: bool,
+    },
+}
+
 /// What a job creation writes.
 #[derive(Debug, Clone)]
 pub struct NewJob {
@@ -188,6 +205,8 @@ pub enum CreateOutcome {
     Replayed(JobRecord),
     /// The key was used before with another body.
     KeyReused,
+    /// The capture was deleted while the job was being created.
+    NoCapture,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -235,6 +254,16 @@ pub trait JobStore: Send + Sync {
     /// Inserts the capture, or answers the tenant's existing one with the same content; `true` when new.
     fn put_capture(&self, capture: CaptureRecord) -> StoreFuture<'_, (CaptureRecord, bool)>;
     fn get_capture<'a>(&'a self, tenant: &'a str, id: &'a str) -> StoreFuture<'a, Option<CaptureRecord>>;
+    /// Deletes a tenant's capture with its finished jobs (their events and artifact rows) in one
+    /// transaction, unless a queued or running job uses it; with `idle_only` any job at all keeps it.
+    fn delete_capture<'a>(
+        &'a self,
+        tenant: &'a str,
+        id: &'a str,
+        idle_only: bool,
+    ) -> StoreFuture<'a, CaptureDeletion>;
+    /// (id, tenant) of captures created before `before` that no job refers to, oldest first.
+    fn idle_captures_before(&self, before: i64, limit: i64) -> StoreFuture<'_, Vec<(String, String)>>;
 
     /// Creates a job with its first event; with an idempotency key `(key, fingerprint)` the same key and
     /// body answer the first job.
