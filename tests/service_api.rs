@@ -610,16 +610,13 @@ async fn bad_inputs_get_problems_and_leave_nothing() {
 
     // Nothing of the refused uploads remains.
     assert_eq!(count_rows(&s.data, "capture").await, 0);
-    assert!(
-        std::fs::read_dir(s.data.join("captures"))
-            .unwrap()
-            .next()
-            .is_none()
-    );
+    // The object store makes folders as objects arrive: no capture object, no captures folder.
+    assert!(!s.data.join("captures").exists());
     let scratch = recmv::store::scratch_for(&s.data);
     assert!(std::fs::read_dir(scratch).unwrap().next().is_none());
 
     let cap = upload(&c, &s, zip_of(&good)).await;
+    assert_eq!(std::fs::read_dir(s.data.join("captures")).unwrap().count(), 1);
     let job = |body: serde_json::Value| {
         let c = c.clone();
         let url = s.url("/v1/jobs");
