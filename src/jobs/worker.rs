@@ -11,8 +11,8 @@ use super::execute::RunResult;
 use super::lease::backoff_ms;
 use super::progress::Tracker;
 use super::{Jobs, JobsError, Notice, RunError};
-use crate::recon::{ProgressEvent, ReconError};
-use crate::store::{Finish, JobRecord, now_ms};
+use crate::recon::{CancelToken, ProgressEvent, ReconError};
+use crate::store::{ArtifactRecord, Finish, JobRecord, now_ms};
 
 /// Threads a running job holds; given back when it ends.
 pub(super) struct BudgetPermit<'a> {
@@ -89,34 +89,57 @@ impl Jobs {
         let (tx, mut rx) = mpsc::unbounded_channel::<ProgressEvent>();
         let (done_tx, mut done_rx) = oneshot::channel::<RunResult>();
         let mut tracker = Tracker::default();
+        let mut heartbeat = tokio::time::interval(self.config.heartbeat);
+        heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut lease_lost = false;
         let result: RunResult = match self.spawn_run(&job, cancel.clone(), tx, done_tx) {
             Err(e) => Err(e),
-            Ok(()) => {
-                let mut heartbeat = tokio::time::interval(self.config.heartbeat);
-                heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-                let mut lease_lost = false;
-                loop {
-                    tokio::select! {
-                        Some(ev) = rx.recv() => self.record(&job, ev, &mut tracker).await,
-                        _ = heartbeat.tick() => lease_lost = self.beat(&job, &cancel, lease_lost).await,
-                        r = &mut done_rx => break r.unwrap_or(Err(RunError::Panicked)),
-                    }
+            Ok(()) => loop {
+                tokio::select! {
+                    Some(ev) = rx.recv() => self.record(&job, ev, &mut tracker).await,
+                    _ = heartbeat.tick() => lease_lost = self.beat(&job, &cancel, lease_lost).await,
+                    r = &mut done_rx => break r.unwrap_or(Err(RunError::Panicked)),
                 }
-            }
+            },
         };
         while let Ok(ev) = rx.try_recv() {
             self.record(&job, ev, &mut tracker).await;
         }
-        self.conclude(&job, result, started).await;
+        let stored = self
+            .store_renewing(&job, &cancel, &mut heartbeat, lease_lost, result)
+            .await;
+        self.conclude(&job, stored, started).await;
     }
 
-    /// Stores the run's artifacts under the attempt's prefix, then ends the attempt in the store (fenced
-    /// by its number, which flips the published attempt), and tidies its objects either way.
-    async fn conclude(&self, job: &JobRecord, result: RunResult, started: Instant) {
-        let result = match result {
-            Ok(outputs) => self.store_outputs(job, &outputs).await,
-            Err(e) => Err(e),
-        };
+    /// Stores a run's artifacts under the attempt's prefix, renewing the lease meanwhile: an upload to a
+    /// remote store can outlast one.
+    async fn store_renewing(
+        &self,
+        job: &JobRecord,
+        cancel: &CancelToken,
+        heartbeat: &mut tokio::time::Interval,
+        mut lease_lost: bool,
+        result: RunResult,
+    ) -> Result<Vec<ArtifactRecord>, RunError> {
+        let outputs = result?;
+        let upload = self.store_outputs(job, &outputs);
+        tokio::pin!(upload);
+        loop {
+            tokio::select! {
+                r = &mut upload => return r,
+                _ = heartbeat.tick() => lease_lost = self.beat(job, cancel, lease_lost).await,
+            }
+        }
+    }
+
+    /// Ends the attempt in the store (fenced by its number; success flips the published attempt to the
+    /// artifacts just stored under its prefix) and tidies its objects either way.
+    async fn conclude(
+        &self,
+        job: &JobRecord,
+        result: Result<Vec<ArtifactRecord>, RunError>,
+        started: Instant,
+    ) {
         let finish = match &result {
             Ok(artifacts) => Finish::Succeeded {
                 artifacts: artifacts.clone(),

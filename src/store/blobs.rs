@@ -223,13 +223,8 @@ impl Blobs {
                 return Err(e.into());
             }
         }
-        if total == 0 {
-            // An empty object is one put: a multipart upload needs at least one part.
-            self.store.put(key, PutPayload::new()).await?;
-            let _ = writer.abort().await;
-        } else {
-            writer.shutdown().await.map_err(StoreError::io(path))?;
-        }
+        // Up to one part this is a single put (an empty file too); past it, the multipart upload completes.
+        writer.shutdown().await.map_err(StoreError::io(path))?;
         Ok(Stored {
             bytes: total,
             sha256: super::hex(&hasher.finalize()),
