@@ -7,7 +7,7 @@ use recmv::camera::Camera;
 use recmv::garment::{GarmentType, make_template};
 use recmv::recon::curves::fit::FitOptions;
 use recmv::recon::curves::stage::{
-    CurveContext, FrameCurves, curves_from_templates, fit_curves, mean_distance_to_loop, pose_curve,
+    CurveContext, FrameCurves, curves_from_templates, fit_curves, mean_distance_to_loop,
 };
 use recmv::render::{DepthSampling, RasterOptions, point_visible_with, rasterize};
 
@@ -142,5 +142,4 @@ fn fitting_recovers_moved_curves_from_their_projections() {
     for t in &fit.templates {
         t.check().unwrap();
     }
-    let _ = pose_curve;
 }

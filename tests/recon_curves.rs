@@ -1,8 +1,11 @@
 //! The full pipeline on small synthetic captures: curves are extracted and fitted, templates aligned, a
-//! re-run resumes from the curve stage's checkpoint, and a wrong curve is held by the job's mask check.
+//! re-run resumes from the curve stage's checkpoint, a wrong curve is held by the job's mask check, and
+//! the curves written are the meshes' boundaries in every frame.
 
 use recmv::body::BodyModel;
 use recmv::garment::{CurveName, GarmentType};
+use recmv::geometry::Mesh;
+use recmv::metrics::curves::{mean_distance_to_loop, read_curves};
 use recmv::recon::curves2d::truth_curves;
 use recmv::recon::{
     self, CancelToken, CheckpointStore, CollectProgress, MemoryCheckpoints, Preset, ProgressEvent,
@@ -12,14 +15,22 @@ use recmv::synth::{Motion, Synth, SynthOptions, generate};
 
 /// Six rotate frames at 192x192 of a long-sleeved top and long pants, and the preview options for them.
 fn small_capture() -> (BodyModel, Synth, ReconOptions) {
+    capture_of(
+        vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Rotate,
+        6,
+    )
+}
+
+/// `frames` frames at 192x192 of `garments` in `motion`, and the preview options for them.
+fn capture_of(garments: Vec<GarmentType>, motion: Motion, frames: usize) -> (BodyModel, Synth, ReconOptions) {
     let body = BodyModel::embedded().unwrap();
-    let garments = vec![GarmentType::LongSleeveUpper, GarmentType::LongPants];
     let synth = generate(
         &body,
         &SynthOptions {
             garments: garments.clone(),
-            motion: Motion::Rotate,
-            frames: 6,
+            motion,
+            frames,
             size: 192,
             seed: 3,
             noise: 0,
@@ -190,4 +201,98 @@ fn a_wrong_curve_is_held_at_the_template_outline() {
         .find(|c| c.garment == GarmentType::LongPants && c.name == CurveName::LeftPant)
         .unwrap();
     assert!(*out == template_curve);
+}
+
+/// Largest distance (metres) from a point of `points` to the closed polyline `curve`.
+fn farthest_from(points: &[[f32; 3]], curve: &[[f32; 3]]) -> f64 {
+    points
+        .iter()
+        .map(|p| mean_distance_to_loop(std::slice::from_ref(p), curve).unwrap())
+        .fold(0.0, f64::max)
+}
+
+/// Runs the pipeline on `garments` in `motion`, writes its artifacts and checks that every boundary loop
+/// of every garment mesh, canonical and in each frame, lies on one curve of that garment in curves.json
+/// (within 1 mm), and that each written curve is one of those loops.
+fn written_curves_lie_on_the_mesh_boundaries(garments: Vec<GarmentType>, motion: Motion) {
+    let (body, synth, options) = capture_of(garments, motion, 8);
+    let result = recon::run(
+        &synth.capture,
+        &body,
+        &options,
+        &CollectProgress::default(),
+        &CancelToken::new(),
+        &MemoryCheckpoints::default(),
+    )
+    .unwrap();
+    assert!(!result.curves.is_empty());
+    // Every alignment solve converged (the report says how each went).
+    for g in &result.report.garments {
+        assert!(
+            g.alignment.is_none_or(|s| s.converged),
+            "{}: {:?}",
+            g.name,
+            g.alignment
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    recon::write_artifacts(&result, dir.path()).unwrap();
+    let written = read_curves(&dir.path().join("curves.json")).unwrap();
+    let frames = synth.capture.frames.len();
+    for (track, template) in result.sequence.garments.iter().zip(&result.templates) {
+        let curves = &written.garments[&track.name];
+        let loops = Mesh::new(track.canonical.clone(), track.faces.clone())
+            .boundary_loops()
+            .unwrap();
+        assert_eq!(
+            loops.len(),
+            curves.len(),
+            "{}: loops vs written curves",
+            track.name
+        );
+        assert_eq!(track.canonical, template.mesh.vertices);
+        for (name, curve) in curves {
+            assert_eq!(curve.frames.len(), frames, "{} {name}", track.name);
+        }
+        // Frame index None is the canonical mesh.
+        for f in std::iter::once(None).chain((0..frames).map(Some)) {
+            let vertices = f.map_or(&track.canonical, |f| &track.frames[f]);
+            for lp in &loops {
+                let points: Vec<[f32; 3]> = lp.iter().map(|&v| vertices[v as usize]).collect();
+                let (name, off) = curves
+                    .iter()
+                    .map(|(name, c)| {
+                        let curve = f.map_or(&c.canonical, |f| &c.frames[f]);
+                        (
+                            name,
+                            farthest_from(&points, curve).max(farthest_from(curve, &points)),
+                        )
+                    })
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap();
+                assert!(
+                    off <= 1e-3,
+                    "{} {name}, frame {f:?}: {:.1} mm off",
+                    track.name,
+                    off * 1e3
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_skirt_hem_is_written_where_the_hanging_mesh_ends() {
+    written_curves_lie_on_the_mesh_boundaries(
+        vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt],
+        Motion::Walk,
+    );
+}
+
+#[test]
+fn pant_hems_are_written_where_the_pants_end() {
+    written_curves_lie_on_the_mesh_boundaries(
+        vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Walk,
+    );
 }

@@ -33,8 +33,18 @@ impl Default for HandleOptions {
 #[derive(Debug, Clone)]
 pub struct Deformed {
     pub vertices: Vec<[f32; 3]>,
+    pub solve: Solve,
+}
+
+/// How a handle solve went: callers report one that stopped short of its tolerance.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Solve {
+    /// Conjugate-gradient steps taken.
     pub iterations: usize,
-    /// Largest distance between a handle and its target after the solve, metres.
+    /// The residual fell below the tolerance within `max_iterations` steps.
+    pub converged: bool,
+    /// Largest distance between a handle and its target after the solve, metres (handles are soft, so
+    /// not zero even when converged).
     pub max_handle_error: f64,
 }
 
@@ -145,13 +155,11 @@ pub fn deform_with_handles(mesh: &Mesh, handles: &[(u32, [f32; 3])], options: &H
             .reduce(|| [0.0; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]])
     };
     let rhs_norm = dot3(&rhs, &rhs).map(|v| v.sqrt().max(1e-300));
+    let small = |rr: &[f64; 3]| (0..3).all(|k| rr[k].sqrt() <= options.tolerance * rhs_norm[k]);
     let mut rr = dot3(&r, &r);
     let mut iterations = 0;
-    for it in 0..options.max_iterations {
-        iterations = it;
-        if (0..3).all(|k| rr[k].sqrt() <= options.tolerance * rhs_norm[k]) {
-            break;
-        }
+    while iterations < options.max_iterations && !small(&rr) {
+        iterations += 1;
         let ap = apply(&p);
         let pap = dot3(&p, &ap);
         let alpha = [0, 1, 2].map(|k| if pap[k] > 0.0 { rr[k] / pap[k] } else { 0.0 });
@@ -184,8 +192,11 @@ pub fn deform_with_handles(mesh: &Mesh, handles: &[(u32, [f32; 3])], options: &H
         .fold(0.0, f64::max);
     Deformed {
         vertices: x.into_iter().map(|p| p.map(|v| v as f32)).collect(),
-        iterations,
-        max_handle_error,
+        solve: Solve {
+            iterations,
+            converged: small(&rr),
+            max_handle_error,
+        },
     }
 }
 
@@ -215,7 +226,11 @@ mod tests {
                 assert!((a[k] - b[k] - offset[k]).abs() < 1e-4, "{a:?} {b:?}");
             }
         }
-        assert!(d.max_handle_error < 1e-4);
+        assert!(
+            d.solve.converged && d.solve.max_handle_error < 1e-4,
+            "{:?}",
+            d.solve
+        );
     }
 
     #[test]
@@ -242,5 +257,18 @@ mod tests {
             assert!(row.windows(2).all(|w| w[1] >= w[0] - 1e-5), "{row:?}");
             assert!(row[0].abs() < 1e-3 && (row[10] - 0.5).abs() < 1e-3);
         }
+        assert!(d.solve.converged && d.solve.iterations > 1, "{:?}", d.solve);
+        // The same solve cut to three steps stops short, and says so.
+        let short = deform_with_handles(
+            &m,
+            &handles,
+            &HandleOptions {
+                handle_weight: 1e4,
+                max_iterations: 3,
+                ..Default::default()
+            },
+        );
+        assert_eq!(short.solve.iterations, 3);
+        assert!(!short.solve.converged);
     }
 }

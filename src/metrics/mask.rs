@@ -1,10 +1,8 @@
 //! Mask IoU, and per-mesh visible silhouettes rendered through one z-buffer with a projection closure,
 //! to compare each garment's rendered mask (occluded by the others) with its parsing-label mask.
 
-use rayon::prelude::*;
-
 use super::MetricsError;
-use crate::render::{MeshView, RasterOptions, rasterize_many};
+use crate::render::{RasterOptions, rasterize_world};
 
 /// `|a ∩ b| / |a ∪ b|` of two row-major masks of the same size; 1 when both are empty (they agree).
 pub fn iou(a: &[bool], b: &[bool]) -> Result<f64, MetricsError> {
@@ -41,16 +39,7 @@ where
     F: AsRef<[[u32; 3]]> + Sync,
     P: Fn([f32; 3]) -> [f32; 3] + Sync,
 {
-    let screen: Vec<Vec<[f32; 3]>> = meshes
-        .iter()
-        .map(|(v, _)| v.as_ref().par_iter().map(|&p| project(p)).collect())
-        .collect();
-    let views: Vec<MeshView<'_>> = screen
-        .iter()
-        .zip(meshes)
-        .map(|(s, (_, f))| (s.as_slice(), f.as_ref()))
-        .collect();
-    let raster = rasterize_many(&views, width, height, &RasterOptions::default())?;
+    let raster = rasterize_world(meshes, project, width, height, &RasterOptions::default())?;
     let mut masks = vec![vec![false; width * height]; meshes.len()];
     for (i, &m) in raster.mesh.iter().enumerate() {
         if let Some(mask) = masks.get_mut(m as usize) {

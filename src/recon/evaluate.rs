@@ -3,7 +3,6 @@
 
 use crate::body::{BodyModel, ShapedBody};
 use crate::capture::Capture;
-use crate::garment::GarmentType;
 use crate::geometry::Mesh;
 use crate::metrics::MaskSource;
 
@@ -38,10 +37,7 @@ impl MaskSource for CaptureMasks<'_> {
     }
 
     fn label_mask(&self, frame: usize, garment: &str) -> Option<Vec<bool>> {
-        let g: GarmentType = garment.parse().ok()?;
-        let labels = self.capture.scheme.garment_labels(g);
-        let parsing = &self.capture.frames.get(frame)?.parsing;
-        Some(parsing.as_raw().iter().map(|l| labels.contains(l)).collect())
+        super::report::garment_mask(self.capture, frame, garment.parse().ok()?)
     }
 
     fn occluders(&self, frame: usize) -> Vec<Mesh> {

@@ -13,8 +13,10 @@ use serde::{Deserialize, Serialize};
 
 use super::curves::Curve3d;
 use super::curves::fit::FitOptions;
+pub use super::curves::stage::CurveTrack;
 use super::curves::stage::{
-    CurveContext, CurveFit, FrameCurves, align_templates, curves_from_templates, fit_curves, pose_curve,
+    Aligned, CurveContext, CurveFit, FrameCurves, align_templates, curve_tracks, curves_from_templates,
+    fit_curves, solve_warnings,
 };
 use super::curves2d::{ExtractOptions, frame_curves, project_joints, template_prior};
 use super::progress::{CancelToken, CheckpointStore, ProgressEvent, ProgressSink};
@@ -129,15 +131,6 @@ pub struct ReconResult {
     pub report: Report,
 }
 
-/// One fitted feature curve over the sequence: canonical loop and posed loop per frame.
-#[derive(Debug, Clone)]
-pub struct CurveTrack {
-    pub garment: GarmentType,
-    pub curve: crate::garment::CurveName,
-    pub canonical: Vec<[f32; 3]>,
-    pub frames: Vec<Vec<[f32; 3]>>,
-}
-
 /// Garments (with their skinning weights) and the body skinned to one frame's SMPL parameters.
 fn pose_frame(
     body: &BodyModel,
@@ -214,19 +207,24 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
             .filter(|&i| fit.curves[i].garment == template.garment_type)
             .collect();
         loop {
-            let mut best: Option<(usize, f64, Template)> = None;
+            let mut best: Option<(usize, f64, Aligned)> = None;
             for &i in mine.iter().filter(|&&i| !fit.per_curve[i].held) {
-                let mut trial = fit.templates.clone();
-                trial[g] = align_templates(
+                let Aligned {
+                    template: moved,
+                    solve,
+                } = align_templates(
                     std::slice::from_ref(template),
                     &fitted(fit, template.garment_type, i),
                     check.skin,
                     check.shaped.pelvis(),
                 )
                 .swap_remove(0);
+                let mut trial = fit.templates.clone();
+                trial[g] = moved;
                 let v = check.ious(&trial)[g];
                 if v > iou[g] + IOU_SLACK && best.as_ref().is_none_or(|b| v > b.1) {
-                    best = Some((i, v, trial.swap_remove(g)));
+                    let template = trial.swap_remove(g);
+                    best = Some((i, v, Aligned { template, solve }));
                 }
             }
             let Some((i, v, aligned)) = best else { break };
@@ -238,7 +236,8 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
             });
             fit.curves[i] = originals[i].clone();
             fit.per_curve[i].held = true;
-            fit.templates[g] = aligned;
+            fit.templates[g] = aligned.template;
+            fit.solves[g] = aligned.solve;
             iou[g] = v;
         }
         if iou[g] + IOU_SLACK < before[g] {
@@ -250,6 +249,7 @@ fn select_curves(check: &MaskCheck, templates: &[Template], fit: &mut CurveFit, 
                 ),
             });
             fit.templates[g] = template.clone();
+            fit.solves[g] = None;
             for &i in &mine {
                 fit.curves[i] = originals[i].clone();
                 fit.per_curve[i].held = true;
@@ -270,7 +270,7 @@ pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
 
 /// Which code wrote a checkpoint: a stage restores only its own version's work, so a re-run after an
 /// upgrade (or into an old output folder) fits again. Bump the suffix when a stage's output changes.
-const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-4");
+const WRITTEN_BY: &str = concat!(env!("CARGO_PKG_VERSION"), "/stages-5");
 
 #[derive(Serialize, Deserialize)]
 struct SavedTemplate {
@@ -300,6 +300,7 @@ struct CurvesCheckpoint {
     templates: Vec<SavedTemplate>,
     curves: Vec<Curve3d>,
     reports: Vec<super::curves::stage::CurveReport>,
+    solves: Vec<Option<crate::geometry::laplacian::Solve>>,
 }
 
 /// Positions of one mesh in one frame.
@@ -458,15 +459,15 @@ pub fn run(
     if cancel.is_cancelled() {
         return Err(ReconError::Cancelled);
     }
-    let (templates, curves, curve_reports) = if options.template_only {
-        (templates, Vec::new(), Vec::new())
+    let (templates, curves, curve_reports, solves) = if options.template_only {
+        (templates, Vec::new(), Vec::new(), Vec::new())
     } else if pieces == 0 {
         progress.report(ProgressEvent::Warning {
             message:
                 "no feature curves were found in the parsing maps; the garments keep their template outlines"
                     .into(),
         });
-        (templates, Vec::new(), Vec::new())
+        (templates, Vec::new(), Vec::new(), Vec::new())
     } else {
         let s = stage("curves");
         let skin = Skin::new(&shaped.vertices, &body.faces);
@@ -495,7 +496,7 @@ pub fn run(
                     && c.betas == capture.body.betas
                     && c.preset == options.preset
             });
-        let (aligned, curves, reports) = match restored {
+        let (aligned, curves, reports, solves) = match restored {
             Some(c) => (
                 garments
                     .iter()
@@ -508,6 +509,7 @@ pub fn run(
                     .collect::<Vec<_>>(),
                 c.curves,
                 c.reports,
+                c.solves,
             ),
             None => {
                 let fit = fit_curves(
@@ -543,6 +545,7 @@ pub fn run(
                     templates: fit.templates.iter().map(SavedTemplate::of).collect(),
                     curves: fit.curves.clone(),
                     reports: fit.per_curve.clone(),
+                    solves: fit.solves.clone(),
                 };
                 if let Ok(bytes) = serde_json::to_vec(&ckpt)
                     && let Err(e) = checkpoints.save("curves", &bytes)
@@ -551,11 +554,14 @@ pub fn run(
                         message: format!("could not save a checkpoint: {e}"),
                     });
                 }
-                (fit.templates, fit.curves, fit.per_curve)
+                (fit.templates, fit.curves, fit.per_curve, fit.solves)
             }
         };
+        for message in solve_warnings(&aligned, &solves) {
+            progress.report(ProgressEvent::Warning { message });
+        }
         finish(s, &mut timings);
-        (aligned, curves, reports)
+        (aligned, curves, reports, solves)
     };
 
     // Stage 4: pose every template in every frame.
@@ -583,25 +589,7 @@ pub fn run(
             losses: vec![],
         });
     }
-    let curve_tracks: Vec<CurveTrack> = curves
-        .iter()
-        .map(|c| CurveTrack {
-            garment: c.garment,
-            curve: c.name,
-            canonical: c.points().iter().map(|p| p.map(|x| x as f32)).collect(),
-            frames: capture
-                .frames
-                .par_iter()
-                .map(|f| {
-                    pose_curve(
-                        c,
-                        &field,
-                        &body.joint_transforms(&shaped.joints, &f.pose, f.trans).1,
-                    )
-                })
-                .collect(),
-        })
-        .collect();
+    let curve_tracks = curve_tracks(&curves, &templates, &per_frame);
     let tracks: Vec<GarmentTrack> = templates
         .iter()
         .enumerate()
@@ -630,7 +618,7 @@ pub fn run(
         cancel,
     )?;
     finish(s, &mut timings);
-    let report = Report::new(capture, &sequence, options, iou, timings, curve_reports);
+    let report = Report::new(capture, &sequence, options, iou, timings, curve_reports, solves);
     Ok(ReconResult {
         sequence,
         templates,

@@ -9,10 +9,10 @@ use super::pipeline::{ReconError, ReconOptions};
 use super::progress::CancelToken;
 use crate::capture::Capture;
 use crate::export::Sequence;
-use crate::render::{RasterOptions, rasterize_many};
-
-/// Projected vertices `[u, v, z]` and the faces they belong to.
-type ScreenMesh<'a> = (Vec<[f32; 3]>, &'a [[u32; 3]]);
+use crate::garment::GarmentType;
+use crate::geometry::laplacian::Solve;
+use crate::metrics::{iou, visible_silhouettes};
+use crate::render::MeshView;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StageTiming {
@@ -29,6 +29,10 @@ pub struct GarmentReport {
     /// Mask IoU per evaluated frame (index, IoU), rendered with the body as occluder.
     pub mask_iou: Vec<(usize, f64)>,
     pub mask_iou_mean: f64,
+    /// How the Laplacian solve that aligned this garment to its curves went; absent when it kept its
+    /// template outline.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub alignment: Option<Solve>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -51,12 +55,14 @@ impl Report {
         iou: Vec<Vec<(usize, f64)>>,
         stages: Vec<StageTiming>,
         curves: Vec<CurveReport>,
+        solves: Vec<Option<Solve>>,
     ) -> Self {
         let garments = sequence
             .garments
             .iter()
             .zip(iou)
-            .map(|(g, iou)| GarmentReport {
+            .enumerate()
+            .map(|(i, (g, iou))| GarmentReport {
                 name: g.name.clone(),
                 garment_type: g.garment_type.to_string(),
                 vertices: g.canonical.len(),
@@ -67,6 +73,7 @@ impl Report {
                     iou.iter().map(|x| x.1).sum::<f64>() / iou.len() as f64
                 },
                 mask_iou: iou,
+                alignment: solves.get(i).copied().flatten(),
             })
             .collect();
         Report {
@@ -86,7 +93,7 @@ impl Report {
 }
 
 /// One garment posed in one frame: its type, faces and world positions.
-pub type GarmentView<'a> = (crate::garment::GarmentType, &'a [[u32; 3]], &'a [[f32; 3]]);
+pub type GarmentView<'a> = (GarmentType, &'a [[u32; 3]], &'a [[f32; 3]]);
 
 /// Mask IoU of each garment in frame `fi`: garments and body rendered into one z-buffer, each garment's
 /// visible silhouette against its parsing labels. None when the frame cannot be rendered.
@@ -98,45 +105,24 @@ pub fn frame_ious(
     body_faces: &[[u32; 3]],
 ) -> Option<Vec<f64>> {
     let [w, h] = capture.image_size;
-    let project = |p: &[f32; 3]| capture.camera.screen(*p);
-    let mut meshes: Vec<ScreenMesh> = garments
+    let mut meshes: Vec<MeshView> = garments
         .iter()
-        .map(|(_, faces, verts)| (verts.iter().map(project).collect(), *faces))
+        .map(|(_, faces, verts)| (*verts, *faces))
         .collect();
-    meshes.push((body_vertices.iter().map(project).collect(), body_faces));
-    let raster = rasterize_many(
-        &meshes,
-        w as usize,
-        h as usize,
-        &RasterOptions {
-            parallel: false,
-            ..Default::default()
-        },
-    )
-    .ok()?;
-    let parsing = capture.frames.get(fi)?.parsing.as_raw();
-    Some(
-        garments
-            .iter()
-            .enumerate()
-            .map(|(gi, (g, _, _))| {
-                let labels = capture.scheme.garment_labels(*g);
-                let mut inter = 0usize;
-                let mut union = 0usize;
-                for (i, &m) in raster.mesh.iter().enumerate() {
-                    let rendered = m == gi as u32;
-                    let labelled = labels.contains(&parsing[i]);
-                    inter += (rendered && labelled) as usize;
-                    union += (rendered || labelled) as usize;
-                }
-                if union == 0 {
-                    1.0
-                } else {
-                    inter as f64 / union as f64
-                }
-            })
-            .collect(),
-    )
+    meshes.push((body_vertices, body_faces));
+    let rendered = visible_silhouettes(&meshes, |p| capture.camera.screen(p), w as usize, h as usize).ok()?;
+    garments
+        .iter()
+        .zip(&rendered)
+        .map(|((g, _, _), mask)| iou(mask, &garment_mask(capture, fi, *g)?).ok())
+        .collect()
+}
+
+/// The pixels of frame `fi`'s parsing map that carry one of `garment`'s labels, row-major.
+pub fn garment_mask(capture: &Capture, fi: usize, garment: GarmentType) -> Option<Vec<bool>> {
+    let labels = capture.scheme.garment_labels(garment);
+    let parsing = &capture.frames.get(fi)?.parsing;
+    Some(parsing.as_raw().iter().map(|l| labels.contains(l)).collect())
 }
 
 /// Renders body and garments into one z-buffer per evaluated frame and compares each garment's visible

@@ -6,6 +6,7 @@ mod visibility;
 
 pub use raster::{
     Attribute, Fragment, MAX_SIDE, MeshView, Raster, RasterOptions, RenderError, rasterize, rasterize_many,
+    rasterize_world,
 };
 pub use visibility::{
     DepthSampling, Occluders, mesh_vertices_visible, point_visible, point_visible_with, points_visible,

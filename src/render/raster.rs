@@ -224,6 +224,39 @@ pub fn rasterize(
     rasterize_many(&[(screen, faces)], width, height, options)
 }
 
+/// Rasterize world-space meshes into one z-buffer as `rasterize_many` does, each vertex first mapped to
+/// `[u, v, z]` by `project` (a camera): how a posed body and its garments are drawn for a frame.
+pub fn rasterize_world<V, F, P>(
+    meshes: &[(V, F)],
+    project: P,
+    width: usize,
+    height: usize,
+    options: &RasterOptions,
+) -> Result<Raster, RenderError>
+where
+    V: AsRef<[[f32; 3]]> + Sync,
+    F: AsRef<[[u32; 3]]> + Sync,
+    P: Fn([f32; 3]) -> [f32; 3] + Sync,
+{
+    let screen: Vec<Vec<[f32; 3]>> = meshes
+        .iter()
+        .map(|(v, _)| {
+            let v = v.as_ref();
+            if options.parallel {
+                v.par_iter().map(|&p| project(p)).collect()
+            } else {
+                v.iter().map(|&p| project(p)).collect()
+            }
+        })
+        .collect();
+    let views: Vec<MeshView<'_>> = screen
+        .iter()
+        .zip(meshes)
+        .map(|(s, (_, f))| (s.as_slice(), f.as_ref()))
+        .collect();
+    rasterize_many(&views, width, height, options)
+}
+
 /// Rasterize several meshes into one z-buffer, so garments and body occlude each other; `Raster::mesh`
 /// tells which one each pixel shows. Ties in depth go to the mesh (and face) submitted first.
 pub fn rasterize_many<V, F>(

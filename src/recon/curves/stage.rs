@@ -6,12 +6,12 @@ use serde::Serialize;
 
 use super::fit::{CurveObservation, FitLosses, FitOptions, Keyframe, fit_nonrigid, fit_rigid};
 use super::model::{CURVE_POINTS, Curve3d, resample_closed};
-use crate::body::{BodyModel, ShapedBody, SkinningField, SkinningTransforms, WeightSource};
+use crate::body::{BodyModel, ShapedBody, SkinningField, WeightSource};
 use crate::camera::Camera;
 use crate::garment::{CurveName, GarmentType, GarmentWeights, Hanging, Skin, Template, hang_top, hangs};
 use crate::geometry::PointGrid;
-use crate::geometry::laplacian::{HandleOptions, deform_with_handles};
-use crate::render::{DepthSampling, RasterOptions, point_visible_with, rasterize_many};
+use crate::geometry::laplacian::{HandleOptions, Solve, deform_with_handles};
+use crate::render::{DepthSampling, MeshView, RasterOptions, point_visible_with, rasterize_world};
 
 /// The 2D visible pieces of each feature curve in one frame: polylines in pixels.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -44,7 +44,35 @@ const TARGET_SPACING: f32 = 2.0;
 pub struct CurveFit {
     pub curves: Vec<Curve3d>,
     pub templates: Vec<Template>,
+    /// Per template: how the handle solve that aligned it went (None when no curve moved it).
+    pub solves: Vec<Option<Solve>>,
     pub per_curve: Vec<CurveReport>,
+}
+
+/// One template aligned to its curves, and how the handle solve went (None when nothing moved it).
+#[derive(Debug, Clone)]
+pub struct Aligned {
+    pub template: Template,
+    pub solve: Option<Solve>,
+}
+
+/// The warnings for aligned garments whose handle solve stopped short of its tolerance: their loops
+/// may not be where the curves are.
+pub fn solve_warnings(templates: &[Template], solves: &[Option<Solve>]) -> Vec<String> {
+    templates
+        .iter()
+        .zip(solves)
+        .filter_map(|(t, s)| s.filter(|s| !s.converged).map(|s| (t, s)))
+        .map(|(t, s)| {
+            format!(
+                "{}: the alignment's Laplacian solve did not converge in {} iterations \
+                 (largest handle error {:.1} mm)",
+                t.garment_type,
+                s.iterations,
+                s.max_handle_error * 1000.0
+            )
+        })
+        .collect()
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
@@ -146,30 +174,24 @@ pub fn observe(
         .map(|fc| {
             let (pose, trans) = ctx.poses[fc.frame];
             let (_, skinning, _) = ctx.body.joint_transforms(&ctx.shaped.joints, &pose, trans);
-            let screen = |points: &[[f32; 3]], w: &[[f32; 24]]| -> Vec<[f32; 3]> {
-                skinning
-                    .apply_all(points, w)
-                    .into_iter()
-                    .map(|p| ctx.camera.screen(p))
-                    .collect()
-            };
-            let body_screen = screen(&ctx.shaped.vertices, &ctx.body.weights);
-            let garment_screen: Vec<Vec<[f32; 3]>> = templates
+            let body_posed = skinning.apply_all(&ctx.shaped.vertices, &ctx.body.weights);
+            let garments_posed: Vec<Vec<[f32; 3]>> = templates
                 .iter()
                 .zip(&template_weights)
-                .map(|(t, wt)| screen(&t.mesh.vertices, wt))
+                .map(|(t, wt)| skinning.apply_all(&t.mesh.vertices, wt))
                 .collect();
             let opts = RasterOptions {
                 parallel: false,
                 ..Default::default()
             };
-            let body_raster = rasterize_many(&[(&body_screen, &ctx.body.faces)], w, h, &opts).ok();
-            let garment_meshes: Vec<crate::render::MeshView> = garment_screen
+            let project = |p| ctx.camera.screen(p);
+            let body_raster = rasterize_world(&[(&body_posed, &ctx.body.faces)], project, w, h, &opts).ok();
+            let garment_meshes: Vec<MeshView> = garments_posed
                 .iter()
                 .zip(templates)
-                .map(|(s, t)| (s.as_slice(), t.mesh.faces.as_slice()))
+                .map(|(v, t)| (v.as_slice(), t.mesh.faces.as_slice()))
                 .collect();
-            let garment_raster = rasterize_many(&garment_meshes, w, h, &opts).ok();
+            let garment_raster = rasterize_world(&garment_meshes, project, w, h, &opts).ok();
             let observations = curves
                 .iter()
                 .map(|c| {
@@ -222,7 +244,7 @@ pub fn align_templates(
     curves: &[Curve3d],
     skin: &Skin,
     pelvis: [f32; 3],
-) -> Vec<Template> {
+) -> Vec<Aligned> {
     templates
         .par_iter()
         .map(|t| {
@@ -257,7 +279,10 @@ pub fn align_templates(
                 }
             }
             if handles.is_empty() {
-                return t.clone();
+                return Aligned {
+                    template: t.clone(),
+                    solve: None,
+                };
             }
             if hangs(t.garment_type) {
                 // Cloth above the tube lies on the body, so a longer or shorter hem stretches only the
@@ -277,7 +302,10 @@ pub fn align_templates(
             let mut out = t.clone();
             out.mesh.vertices = deformed.vertices;
             skin.push_out(&mut out.mesh.vertices, ALIGN_CLEARANCE);
-            out
+            Aligned {
+                template: out,
+                solve: Some(deformed.solve),
+            }
         })
         .collect()
 }
@@ -396,7 +424,10 @@ pub fn fit_curves(
             &[(format!("{}_rigid_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    let aligned = align_templates(templates, &curves, ctx.skin, pelvis);
+    let aligned: Vec<Template> = align_templates(templates, &curves, ctx.skin, pelvis)
+        .into_iter()
+        .map(|a| a.template)
+        .collect();
     let keyframes = observe(ctx, &curves, &aligned, frames, &outfit, &hanging);
     let surfaces: Vec<PointGrid> = aligned.iter().map(surface_samples).collect();
     let mut nonrigid_losses = Vec::with_capacity(curves.len());
@@ -455,20 +486,54 @@ pub fn fit_curves(
         .filter(|(_, r)| !r.held)
         .map(|(c, _)| c.clone())
         .collect();
+    let (templates, solves) = align_templates(templates, &observed, ctx.skin, pelvis)
+        .into_iter()
+        .map(|a| (a.template, a.solve))
+        .unzip();
     CurveFit {
-        templates: align_templates(templates, &observed, ctx.skin, pelvis),
+        templates,
+        solves,
         curves,
         per_curve,
     }
 }
 
-/// Posed canonical curve points (for reports and tests): curve points skinned with `skinning`.
-pub fn pose_curve(curve: &Curve3d, field: &SkinningField, skinning: &SkinningTransforms) -> Vec<[f32; 3]> {
-    curve
-        .points()
+/// One feature curve over the sequence: its loop canonical and in each frame's world coordinates.
+#[derive(Debug, Clone)]
+pub struct CurveTrack {
+    pub garment: GarmentType,
+    pub curve: CurveName,
+    pub canonical: Vec<[f32; 3]>,
+    pub frames: Vec<Vec<[f32; 3]>>,
+}
+
+/// The tracks of `curves`, read off the garment meshes: each curve's boundary loop in the aligned
+/// `templates` and in the posed meshes (`posed[frame][template]`). What is written is where the meshes
+/// end, however the pose stage skinned them (a hem hangs from the hips) and whether or not a curve was
+/// held at its template. A curve whose garment or loop is missing has no track.
+pub fn curve_tracks(
+    curves: &[Curve3d],
+    templates: &[Template],
+    posed: &[Vec<Vec<[f32; 3]>>],
+) -> Vec<CurveTrack> {
+    curves
         .iter()
-        .map(|p| p.map(|x| x as f32))
-        .map(|p| skinning.apply(&field.weights_at(p), p))
+        .filter_map(|c| {
+            let g = templates.iter().position(|t| t.garment_type == c.garment)?;
+            let lp = templates[g]
+                .curves
+                .iter()
+                .find(|(n, _)| *n == c.name)?
+                .1
+                .as_slice();
+            let pick = |v: &[[f32; 3]]| lp.iter().filter_map(|&i| v.get(i as usize).copied()).collect();
+            Some(CurveTrack {
+                garment: c.garment,
+                curve: c.name,
+                canonical: pick(&templates[g].mesh.vertices),
+                frames: posed.iter().filter_map(|f| f.get(g).map(|v| pick(v))).collect(),
+            })
+        })
         .collect()
 }
 
@@ -514,6 +579,9 @@ mod tests {
             })
             .collect();
         let aligned = align_templates(std::slice::from_ref(&dress), &curves, &skin, pelvis).swap_remove(0);
+        let solve = aligned.solve.unwrap();
+        assert!(solve.converged, "{solve:?}");
+        let aligned = aligned.template;
         let top = hang_top(pelvis);
         let hem_y = dress
             .mesh

@@ -11,7 +11,7 @@ use crate::body::{BodyModel, NUM_JOINTS, ShapedBody, SkinningField};
 use crate::camera::Camera;
 use crate::capture::Frame;
 use crate::garment::{CurveName, GarmentType, Template, TemplateError, garment_weights, make_template};
-use crate::render::{DepthSampling, MeshView, RasterOptions, point_visible_with, rasterize_many};
+use crate::render::{DepthSampling, MeshView, RasterOptions, point_visible_with, rasterize_world};
 
 /// One template curve loop in a frame's pixels, closed (its last point joins its first).
 #[derive(Debug, Clone, PartialEq)]
@@ -193,37 +193,30 @@ pub fn template_prior(
     frame: &Frame,
 ) -> Vec<PriorCurve> {
     let (_, skinning, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
-    let screen = |points: &[[f32; 3]], w: &[[f32; NUM_JOINTS]]| -> Vec<[f32; 3]> {
-        skinning
-            .apply_all(points, w)
-            .into_iter()
-            .map(|p| camera.screen(p))
-            .collect()
-    };
-    let screens: Vec<Vec<[f32; 3]>> = templates
+    let posed: Vec<Vec<[f32; 3]>> = templates
         .iter()
         .zip(weights)
-        .map(|(t, w)| screen(&t.mesh.vertices, w))
+        .map(|(t, w)| skinning.apply_all(&t.mesh.vertices, w))
         .collect();
-    let body_screen = screen(&shaped.vertices, &body.weights);
-    let mut meshes: Vec<MeshView> = screens
+    let body_posed = skinning.apply_all(&shaped.vertices, &body.weights);
+    let mut meshes: Vec<MeshView> = posed
         .iter()
         .zip(templates)
-        .map(|(s, t)| (s.as_slice(), t.mesh.faces.as_slice()))
+        .map(|(v, t)| (v.as_slice(), t.mesh.faces.as_slice()))
         .collect();
-    meshes.push((body_screen.as_slice(), body.faces.as_slice()));
+    meshes.push((body_posed.as_slice(), body.faces.as_slice()));
     let options = RasterOptions {
         parallel: false,
         ..Default::default()
     };
     let (w, h) = (frame.parsing.width() as usize, frame.parsing.height() as usize);
-    let raster = rasterize_many(&meshes, w, h, &options).ok();
+    let raster = rasterize_world(&meshes, |p| camera.screen(p), w, h, &options).ok();
     let mut out = Vec::new();
-    for (t, screen) in templates.iter().zip(&screens) {
+    for (t, posed) in templates.iter().zip(&posed) {
         for (name, lp) in &t.curves {
             let pts: Option<Vec<[f32; 3]>> = lp
                 .iter()
-                .filter_map(|&v| screen.get(v as usize).copied())
+                .filter_map(|&v| posed.get(v as usize).map(|&p| camera.screen(p)))
                 .map(|s| (s[2] > 0.0 && s[0].is_finite() && s[1].is_finite()).then_some(s))
                 .collect();
             let Some(pts) = pts.filter(|p| p.len() >= 3) else {
