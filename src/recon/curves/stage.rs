@@ -562,6 +562,31 @@ mod tests {
     }
 
     #[test]
+    fn only_a_solve_that_stopped_short_is_warned_about() {
+        let body = BodyModel::embedded().unwrap();
+        let shaped = body.shaped(&[]).unwrap();
+        let templates: Vec<Template> = [GarmentType::LongSleeveUpper, GarmentType::LongPants]
+            .iter()
+            .map(|&g| make_template(&body, &shaped, g).unwrap())
+            .collect();
+        let solve = |converged| Solve {
+            iterations: 2000,
+            converged,
+            max_handle_error: 0.0042,
+        };
+        let warned = solve_warnings(&templates, &[Some(solve(true)), Some(solve(false))]);
+        assert_eq!(warned.len(), 1, "{warned:?}");
+        assert!(
+            warned[0].starts_with("long_pants: ")
+                && warned[0].contains("2000 iterations")
+                && warned[0].contains("4.2 mm"),
+            "{}",
+            warned[0]
+        );
+        assert!(solve_warnings(&templates, &[None, Some(solve(true))]).is_empty());
+    }
+
+    #[test]
     fn a_longer_dress_stretches_below_the_hips_only() {
         let body = BodyModel::embedded().unwrap();
         let shaped = body.shaped(&[]).unwrap();
