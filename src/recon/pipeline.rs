@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::curves::Curve3d;
+pub use super::curves::stage::CurveTrack;
 use super::progress::{CancelToken, CheckpointStore, ProgressEvent, ProgressSink};
 use super::report::Report;
 use super::runner::{RunContext, Runner, StageInfo};
@@ -64,15 +65,6 @@ pub struct ReconResult {
     pub report: Report,
 }
 
-/// One fitted feature curve over the sequence: canonical loop and posed loop per frame.
-#[derive(Debug, Clone)]
-pub struct CurveTrack {
-    pub garment: GarmentType,
-    pub curve: crate::garment::CurveName,
-    pub canonical: Vec<[f32; 3]>,
-    pub frames: Vec<Vec<[f32; 3]>>,
-}
-
 /// `count` frame indices spread evenly over `frames` (all of them when there are fewer).
 pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
     if frames <= count.max(1) {
@@ -122,6 +114,7 @@ pub fn run(
         iou,
         runner.timings(),
         fitted.reports,
+        fitted.solves,
     );
     Ok(ReconResult {
         sequence: posed.sequence,

@@ -6,7 +6,8 @@ use rayon::prelude::*;
 
 use super::super::curves::Curve3d;
 use super::super::curves::stage::{
-    CurveContext, CurveFit, CurveReport, align_templates, curves_from_templates, fit_curves,
+    Aligned, CurveContext, CurveFit, CurveReport, align_templates, curves_from_templates, fit_curves,
+    solve_warnings,
 };
 use super::super::pipeline::ReconError;
 use super::super::runner::{Stage, StageCx, StageInfo};
@@ -15,6 +16,7 @@ use super::pose::pose_frame;
 use super::templates::Prepared;
 use super::{decode_templates, encode_templates};
 use crate::garment::{GarmentType, Skin, Template};
+use crate::geometry::laplacian::Solve;
 
 pub struct Curves;
 
@@ -24,6 +26,8 @@ pub struct Fitted {
     /// Empty when no curves were observed (or the run is the template baseline).
     pub curves: Vec<Curve3d>,
     pub reports: Vec<CurveReport>,
+    /// Per garment, how its alignment solve ended (`None`: it kept its template).
+    pub solves: Vec<Option<Solve>>,
 }
 
 impl StageInfo for Curves {
@@ -35,13 +39,14 @@ impl StageInfo for Curves {
 impl Stage for Curves {
     type Input<'i> = (&'i Prepared, &'i Observed);
     type Output = Fitted;
-    const CHECKPOINT_VERSION: Option<u32> = Some(5);
+    const CHECKPOINT_VERSION: Option<u32> = Some(6);
 
     fn run(&self, cx: &StageCx, &(prepared, observed): &Self::Input<'_>) -> Result<Fitted, ReconError> {
         let unchanged = || Fitted {
             templates: prepared.templates.clone(),
             curves: Vec::new(),
             reports: Vec::new(),
+            solves: Vec::new(),
         };
         if cx.run.options.template_only {
             return Ok(unchanged());
@@ -80,10 +85,14 @@ impl Stage for Curves {
             frames: &observed.keyframes,
         };
         select_curves(&check, &mut fit);
+        for message in solve_warnings(&fit.templates, &fit.solves) {
+            cx.warn(message);
+        }
         Ok(Fitted {
             templates: fit.templates,
             curves: fit.curves,
             reports: fit.per_curve,
+            solves: fit.solves,
         })
     }
 
@@ -101,6 +110,7 @@ impl Stage for Curves {
             "templates": encode_templates(&out.templates)?,
             "curves": serde_json::to_value(&out.curves).ok()?,
             "reports": serde_json::to_value(&out.reports).ok()?,
+            "solves": serde_json::to_value(&out.solves).ok()?,
         }))
     }
     fn decode(
@@ -112,10 +122,12 @@ impl Stage for Curves {
         let templates = decode_templates(saved.get_mut("templates")?.take(), &prepared.garments)?;
         let curves = serde_json::from_value(saved.get_mut("curves")?.take()).ok()?;
         let reports = serde_json::from_value(saved.get_mut("reports")?.take()).ok()?;
+        let solves = serde_json::from_value(saved.get_mut("solves")?.take()).ok()?;
         Some(Ok(Fitted {
             templates,
             curves,
             reports,
+            solves,
         }))
     }
 }
@@ -178,19 +190,24 @@ fn select_curves(check: &MaskCheck, fit: &mut CurveFit) {
             .filter(|&i| fit.curves[i].garment == template.garment_type)
             .collect();
         loop {
-            let mut best: Option<(usize, f64, Template)> = None;
+            let mut best: Option<(usize, f64, Aligned)> = None;
             for &i in mine.iter().filter(|&&i| !fit.per_curve[i].held) {
-                let mut trial = fit.templates.clone();
-                trial[g] = align_templates(
+                let Aligned {
+                    template: moved,
+                    solve,
+                } = align_templates(
                     std::slice::from_ref(template),
                     &fitted(fit, template.garment_type, i),
                     check.skin,
                     check.prepared.shaped.pelvis(),
                 )
                 .swap_remove(0);
+                let mut trial = fit.templates.clone();
+                trial[g] = moved;
                 let v = check.ious(&trial)[g];
                 if v > iou[g] + IOU_SLACK && best.as_ref().is_none_or(|b| v > b.1) {
-                    best = Some((i, v, trial.swap_remove(g)));
+                    let template = trial.swap_remove(g);
+                    best = Some((i, v, Aligned { template, solve }));
                 }
             }
             let Some((i, v, aligned)) = best else { break };
@@ -200,7 +217,8 @@ fn select_curves(check: &MaskCheck, fit: &mut CurveFit) {
             ));
             fit.curves[i] = originals[i].clone();
             fit.per_curve[i].held = true;
-            fit.templates[g] = aligned;
+            fit.templates[g] = aligned.template;
+            fit.solves[g] = aligned.solve;
             iou[g] = v;
         }
         if iou[g] + IOU_SLACK < before[g] {
@@ -210,6 +228,7 @@ fn select_curves(check: &MaskCheck, fit: &mut CurveFit) {
                 template.garment_type, iou[g], before[g]
             ));
             fit.templates[g] = template.clone();
+            fit.solves[g] = None;
             for &i in &mine {
                 fit.curves[i] = originals[i].clone();
                 fit.per_curve[i].held = true;

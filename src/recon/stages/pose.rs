@@ -1,10 +1,10 @@
 //! Stage `pose`: every garment (and the body, for the report's occlusion) skinned to each frame's SMPL
-//! parameters, and each fitted feature curve posed the same way.
+//! parameters; each fitted feature curve is read off the posed meshes, where their boundary loops are.
 
 use rayon::prelude::*;
 
-use super::super::curves::stage::pose_curve;
-use super::super::pipeline::{CurveTrack, ReconError};
+use super::super::curves::stage::{CurveTrack, curve_tracks};
+use super::super::pipeline::ReconError;
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::curves::Fitted;
 use super::templates::Prepared;
@@ -74,23 +74,7 @@ impl Stage for Pose {
             }
             cx.progress(end as f64 / frames as f64, &[]);
         }
-        let curve_tracks = fitted
-            .curves
-            .iter()
-            .map(|c| CurveTrack {
-                garment: c.garment,
-                curve: c.name,
-                canonical: c.points().iter().map(|p| p.map(|x| x as f32)).collect(),
-                frames: capture
-                    .frames
-                    .par_iter()
-                    .map(|f| {
-                        let skin = body.joint_transforms(&prepared.shaped.joints, &f.pose, f.trans).1;
-                        pose_curve(c, &prepared.field, &skin)
-                    })
-                    .collect(),
-            })
-            .collect();
+        let curve_tracks = curve_tracks(&fitted.curves, &fitted.templates, &per_frame);
         let tracks = fitted
             .templates
             .iter()
