@@ -36,7 +36,7 @@ use crate::body::BodyModel;
 use crate::capture::Limits;
 use crate::jobs::metrics::{Histogram, label_value};
 use crate::jobs::{Jobs, JobsConfig};
-use crate::store::{ArtifactStore, FsArtifacts, JobStore, SqliteStore, StoreError};
+use crate::store::{Blobs, JobStore, SqliteStore, StoreError};
 
 pub use config::{ApiKeys, ConfigError, ServeConfig};
 pub use error::ApiError;
@@ -81,7 +81,7 @@ pub struct Inner {
     config: ServeConfig,
     keys: Option<ApiKeys>,
     store: Arc<dyn JobStore>,
-    files: Arc<dyn ArtifactStore>,
+    files: Arc<Blobs>,
     jobs: Arc<Jobs>,
     /// Per-tenant request rate on /v1; `None` when unlimited.
     limiter: Option<limits::TenantLimiter>,
@@ -349,7 +349,7 @@ async fn open_database(config: &ServeConfig) -> Result<SqliteStore, ServeError> 
     opened.map_err(|source| ServeError::Database { what, source })
 }
 
-/// Builds the state: database (migrated), files, body model, and the started queue.
+/// Builds the state: database (migrated), the object store, body model, and the started queue.
 pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
     config.check()?;
     let keys = config.keys()?;
@@ -357,7 +357,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         what: format!("creating the data folder {}", config.data_dir.display()),
         source,
     })?;
-    let files = FsArtifacts::open(&config.data_dir).map_err(|source| ServeError::DataDir {
+    let files = Blobs::in_dir(&config.data_dir).map_err(|source| ServeError::DataDir {
         path: config.data_dir.display().to_string(),
         source,
     })?;
@@ -387,7 +387,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         owner: format!("{}-{}", std::process::id(), uuid::Uuid::new_v4().simple()),
     };
     let store: Arc<dyn JobStore> = Arc::new(store);
-    let files: Arc<dyn ArtifactStore> = Arc::new(files);
+    let files = Arc::new(files);
     let jobs = Jobs::new(store.clone(), files.clone(), Arc::new(body), jobs_config);
     let limiter = limits::TenantLimiter::new(config.rate_limit_per_second, config.rate_limit_burst);
     let validation_pool = rayon::ThreadPoolBuilder::new()

@@ -1,15 +1,15 @@
-//! Deleting captures with their stored bytes: the rows in one transaction, then the files nothing refers to,
+//! Deleting captures with their stored bytes: the rows in one transaction, then the objects nothing refers to,
 //! under the capture lock. The API's delete and the retention sweep both come through here.
 
 use std::sync::Arc;
 
-use super::{ArtifactStore, CaptureDeletion, JobStore, StoreResult};
+use super::{Blobs, CaptureDeletion, JobStore, StoreResult};
 
 /// Deletes a tenant's capture unless a queued or running job uses it (`idle_only`: unless any job refers
-/// to it). Its finished jobs go with it, files and all; its file goes when no other capture shares it.
+/// to it). Its finished jobs go with it, objects and all; its bytes go when no other capture shares them.
 pub async fn delete_capture(
     store: &dyn JobStore,
-    files: &Arc<dyn ArtifactStore>,
+    files: &Arc<Blobs>,
     tenant: &str,
     id: &str,
     idle_only: bool,
@@ -22,33 +22,33 @@ pub async fn delete_capture(
         file_unreferenced,
     } = &outcome
     {
-        let (files, capture, jobs, unreferenced) =
-            (files.clone(), capture.clone(), jobs.clone(), *file_unreferenced);
-        let removed = tokio::task::spawn_blocking(move || {
-            for job in &jobs {
-                files.remove_job(job)?;
-            }
-            if unreferenced {
-                files.remove_capture(&capture.sha256, &capture.format)?;
-            }
-            Ok::<_, super::StoreError>(())
-        })
-        .await;
-        // The rows are gone either way; a file left behind is garbage that no request can reach.
-        match removed {
-            Ok(Err(e)) => {
-                tracing::warn!(capture = id, error = %e, "removing a deleted capture's files failed")
-            }
-            Err(e) => tracing::warn!(capture = id, error = %e, "removing a deleted capture's files failed"),
-            Ok(Ok(())) => {}
+        let removed = remove_objects(files, capture, jobs, *file_unreferenced).await;
+        // The rows are gone either way; an object left behind is garbage that no request can reach.
+        if let Err(e) = removed {
+            tracing::warn!(capture = id, error = %e, "removing a deleted capture's objects failed");
         }
     }
     Ok(outcome)
 }
 
+async fn remove_objects(
+    files: &Blobs,
+    capture: &super::CaptureRecord,
+    jobs: &[String],
+    unreferenced: bool,
+) -> StoreResult<()> {
+    for job in jobs {
+        files.delete_job(job).await?;
+    }
+    if unreferenced {
+        files.delete_capture(&capture.sha256, &capture.format).await?;
+    }
+    Ok(())
+}
+
 /// Deletes the captures uploaded before `before` that no job refers to (retention; the sweep deletes
 /// their jobs first), a batch at a time, and logs what it did.
-pub async fn expire_captures(store: &dyn JobStore, files: &Arc<dyn ArtifactStore>, before: i64) {
+pub async fn expire_captures(store: &dyn JobStore, files: &Arc<Blobs>, before: i64) {
     let idle = match store.idle_captures_before(before, 100).await {
         Ok(idle) => idle,
         Err(e) => {
