@@ -87,6 +87,8 @@ pub fn serve_command(data: &Path) -> Command {
 impl Drop for Server {
     fn drop(&mut self) {
         self.kill9();
+        // The store's scratch lives in the system's temp folder, beside and not inside the data folder.
+        let _ = std::fs::remove_dir_all(recmv::store::scratch_for(&self.data));
     }
 }
 
