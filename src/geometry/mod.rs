@@ -3,6 +3,7 @@
 
 pub mod clip;
 pub mod laplacian;
+pub mod marching_cubes;
 pub mod mesh;
 pub mod nearest;
 pub mod shapes;
