@@ -1,24 +1,12 @@
 //! Marching-cubes timings on this machine: a sphere SDF on 128 cells a side, full grid vs coarse to fine
 //! (64 then 128), in 2- and 1-thread pools. `cargo bench --bench marching_cubes`.
 
-use std::hint::black_box;
-use std::time::Instant;
+#[path = "common/timing.rs"]
+mod timing;
+
+use timing::median_ms;
 
 use recmv::geometry::marching_cubes::{Grid, extract_coarse_to_fine, extract_fn};
-
-/// Median wall time in ms of `f` over `runs` runs after one warm-up run.
-fn median_ms<T>(runs: usize, mut f: impl FnMut() -> T) -> f64 {
-    let mut times: Vec<f64> = (0..runs + 1)
-        .map(|_| {
-            let t = Instant::now();
-            black_box(f());
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    times.remove(0);
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
-}
 
 fn main() {
     let sdf = |p: [f32; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.7;
@@ -32,8 +20,8 @@ fn main() {
             let full = extract_fn(&grid, &sdf).expect("valid grid");
             let c2f = extract_coarse_to_fine(&grid, 2, 1.0, &sdf).expect("valid grid");
             assert_eq!(full, c2f.surface);
-            let t_full = median_ms(7, || extract_fn(&grid, &sdf));
-            let t_c2f = median_ms(7, || extract_coarse_to_fine(&grid, 2, 1.0, &sdf));
+            let t_full = median_ms(1, 7, || extract_fn(&grid, &sdf));
+            let t_c2f = median_ms(1, 7, || extract_coarse_to_fine(&grid, 2, 1.0, &sdf));
             println!(
                 "{threads} threads, 128^3 sphere ({} vertices, {} faces): full {t_full:.1} ms \
                  ({} samples), coarse to fine {t_c2f:.1} ms ({} samples)",

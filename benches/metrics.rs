@@ -1,8 +1,10 @@
 //! Metric timings on this machine: Chamfer distance of two 10k-vertex meshes with 10k samples each, and
 //! CCV/accel of a 10k-vertex, 100-frame sequence, in 2- and 1-thread pools. `cargo bench --bench metrics`.
 
-use std::hint::black_box;
-use std::time::Instant;
+#[path = "common/timing.rs"]
+mod timing;
+
+use timing::median_ms;
 
 use recmv::geometry::Mesh;
 use recmv::metrics::{
@@ -22,20 +24,6 @@ fn sphere(r: f64, seg: usize, rings: usize, bump: f64) -> Mesh {
         *p = [0, 1, 2].map(|k| (center[k] + d[k] * scale) as f32);
     }
     m
-}
-
-/// Median wall time in ms of `f` over `runs` runs after two warm-up runs.
-fn median_ms<T>(runs: usize, mut f: impl FnMut() -> T) -> f64 {
-    let mut times: Vec<f64> = (0..runs + 2)
-        .map(|_| {
-            let t = Instant::now();
-            black_box(f());
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    times.drain(..2);
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
 }
 
 fn main() {
@@ -58,15 +46,15 @@ fn main() {
             .expect("thread pool");
         pool.install(|| {
             let cd = chamfer(&a, &b, &opts).expect("valid meshes");
-            let total = median_ms(15, || chamfer(&a, &b, &opts).expect("valid meshes"));
-            let prepare = median_ms(15, || {
+            let total = median_ms(2, 15, || chamfer(&a, &b, &opts).expect("valid meshes"));
+            let prepare = median_ms(2, 15, || {
                 PreparedSurface::new(&a.vertices, &a.faces, opts.samples, 1)
             });
             let (pa, pb) = (
                 PreparedSurface::new(&a.vertices, &a.faces, opts.samples, 1).expect("valid"),
                 PreparedSurface::new(&b.vertices, &b.faces, opts.samples, 2).expect("valid"),
             );
-            let query = median_ms(15, || chamfer_prepared(&pa, &pb));
+            let query = median_ms(2, 15, || chamfer_prepared(&pa, &pb));
             println!(
                 "chamfer {}+{} verts, {} samples each, {threads} thread(s): median {total:7.2} ms \
                  (prepare one surface {prepare:6.2} ms, queries both ways {query:6.2} ms), CD {:.4} cm",
@@ -75,8 +63,8 @@ fn main() {
                 opts.samples,
                 cd.cd_cm
             );
-            let ccv = median_ms(15, || ccv_per_pair(&frames).expect("one topology"));
-            let accel = median_ms(15, || accel_per_triple(&frames).expect("one topology"));
+            let ccv = median_ms(2, 15, || ccv_per_pair(&frames).expect("one topology"));
+            let accel = median_ms(2, 15, || accel_per_triple(&frames).expect("one topology"));
             println!(
                 "ccv / accel {} verts x {} frames, {threads} thread(s): median {ccv:6.2} / {accel:6.2} ms",
                 a.vertices.len(),
