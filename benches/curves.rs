@@ -31,6 +31,7 @@ fn main() {
                 garments: garments.clone(),
                 preset: Preset::Standard,
                 template_only: false,
+                sizes: None,
             };
             let result = run(
                 &synth.capture,

@@ -180,6 +180,7 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
         garments: options.garments.clone(),
         preset,
         template_only: false,
+        sizes: None,
     };
     let t = Instant::now();
     let result = recon::run(
@@ -250,6 +251,7 @@ fn run(cli: Cli) -> CliResult {
                 garments,
                 preset,
                 template_only: no_curves,
+                sizes: None,
             };
             let progress = |e: ProgressEvent| match e {
                 ProgressEvent::StageFinished { stage, seconds, .. } => eprintln!("  {stage}: {seconds:.2} s"),

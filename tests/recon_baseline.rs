@@ -53,6 +53,7 @@ fn baseline_poses_templates_with_the_body_and_exports_them() {
         garments: vec![],
         preset: Preset::Preview,
         template_only: false,
+        sizes: None,
     };
     let result = recon::run(
         &cap,
@@ -152,6 +153,7 @@ fn rest_pose_reproduces_the_template_exactly_and_checkpoints_resume() {
         garments: vec![GarmentType::Skirt],
         preset: Preset::Preview,
         template_only: false,
+        sizes: None,
     };
     let first = recon::run(
         &cap,
@@ -192,6 +194,7 @@ fn cancel_and_bad_outfits_stop_the_run() {
         garments: vec![],
         preset: Preset::Preview,
         template_only: false,
+        sizes: None,
     };
     let e = recon::run(
         &cap,
@@ -212,6 +215,7 @@ fn cancel_and_bad_outfits_stop_the_run() {
             garments,
             preset: Preset::Preview,
             template_only: false,
+            sizes: None,
         };
         let e = recon::run(
             &cap,

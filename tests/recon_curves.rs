@@ -41,6 +41,7 @@ fn capture_of(garments: Vec<GarmentType>, motion: Motion, frames: usize) -> (Bod
         garments,
         preset: Preset::Preview,
         template_only: false,
+        sizes: None,
     };
     (body, synth, options)
 }

@@ -179,6 +179,18 @@ pub fn extract_coarse_to_fine<F: Fn([f32; 3]) -> f32 + Sync>(
     lipschitz: f32,
     sdf: &F,
 ) -> Result<CoarseToFine, MarchingCubesError> {
+    let batch = |points: &[[f32; 3]]| points.par_iter().map(|&p| sdf(p)).collect::<Vec<f32>>();
+    extract_coarse_to_fine_batched(fine, factor, lipschitz, &batch)
+}
+
+/// [`extract_coarse_to_fine`] for an SDF that is cheapest evaluated on many points at once (a network):
+/// `sdf` gets every point of one refinement level in one call and returns one value per point, in order.
+pub fn extract_coarse_to_fine_batched<F: Fn(&[[f32; 3]]) -> Vec<f32>>(
+    fine: &Grid,
+    factor: usize,
+    lipschitz: f32,
+    sdf: &F,
+) -> Result<CoarseToFine, MarchingCubesError> {
     let cells = fine.cells;
     if factor < 2 || cells.iter().any(|c| c % factor != 0) {
         return Err(MarchingCubesError::BadFactor { factor, cells });
@@ -239,10 +251,17 @@ fn refine_blocks(fine: &Grid, coarse: &Grid, factor: usize, active: &[usize]) ->
     (points, cells)
 }
 
-fn evaluate_into<F: Fn([f32; 3]) -> f32 + Sync>(grid: &Grid, points: &[usize], sdf: &F, samples: &mut [f32]) {
-    let values: Vec<f32> = points.par_iter().map(|&p| sdf(grid.point(p))).collect();
-    for (&p, v) in points.iter().zip(values) {
-        samples[p] = v;
+/// Writes `sdf` at `points` into `samples`; a value the batch left out reads as NaN (outside).
+fn evaluate_into<F: Fn(&[[f32; 3]]) -> Vec<f32>>(
+    grid: &Grid,
+    points: &[usize],
+    sdf: &F,
+    samples: &mut [f32],
+) {
+    let positions: Vec<[f32; 3]> = points.par_iter().map(|&p| grid.point(p)).collect();
+    let mut values = sdf(&positions).into_iter();
+    for &p in points {
+        samples[p] = values.next().unwrap_or(f32::NAN);
     }
 }
 

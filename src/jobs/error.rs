@@ -38,6 +38,7 @@ impl RunError {
             RunError::Recon(ReconError::Outfit { .. }) => "job-outfit",
             RunError::Recon(ReconError::Body(_)) => "job-body-model",
             RunError::Recon(ReconError::Template(_)) => "job-template",
+            RunError::Recon(ReconError::Surface { .. }) => "job-surface",
             RunError::Recon(ReconError::Cancelled) => "job-cancelled",
             RunError::Artifacts(_) | RunError::Store(_) => "job-artifacts",
             RunError::Pool { .. } | RunError::Panicked => "job-internal",

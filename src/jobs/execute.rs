@@ -53,6 +53,7 @@ impl Jobs {
                 garments: request.garments.clone(),
                 preset: request.preset,
                 template_only: false,
+                sizes: None,
             },
             threads: job.threads.max(1),
             limits: self.config.capture_limits,

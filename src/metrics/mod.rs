@@ -39,7 +39,7 @@ pub use chamfer::{
 };
 pub use eval::{EvalOptions, EvalReport, GarmentReport, MaskSource, eval};
 pub use mask::{iou, visible_silhouettes};
-pub use sample::{SplitMix64, sample_surface};
+pub use sample::{SplitMix64, sample_surface, sample_surface_faces};
 pub use temporal::{CcvComparison, accel_per_triple, ccv_per_pair, compare_ccv, mean};
 
 /// Centimetres per metre: meshes are in metres, reports in centimetres.

@@ -73,6 +73,19 @@ pub fn sample_surface(
     n: usize,
     seed: u64,
 ) -> Result<Vec<[f32; 3]>, MetricsError> {
+    Ok(sample_surface_faces(vertices, faces, n, seed)?
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect())
+}
+
+/// [`sample_surface`] with the face each point lies on.
+pub fn sample_surface_faces(
+    vertices: &[[f32; 3]],
+    faces: &[[u32; 3]],
+    n: usize,
+    seed: u64,
+) -> Result<Vec<([f32; 3], usize)>, MetricsError> {
     check_mesh(vertices, faces)?;
     let mut cumulative = Vec::with_capacity(faces.len());
     let mut total = 0.0f64;
@@ -98,7 +111,10 @@ pub fn sample_surface(
         let s = rng.next_f64().sqrt();
         let r = rng.next_f64();
         let w = [1.0 - s, s * (1.0 - r), s * r];
-        out.push([0, 1, 2].map(|k| (w[0] * a[k] + w[1] * b[k] + w[2] * c[k]) as f32));
+        out.push((
+            [0, 1, 2].map(|k| (w[0] * a[k] + w[1] * b[k] + w[2] * c[k]) as f32),
+            t,
+        ));
     }
     Ok(out)
 }

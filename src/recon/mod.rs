@@ -5,12 +5,14 @@ pub mod artifacts;
 pub mod curves;
 pub mod curves2d;
 pub mod evaluate;
+pub mod ops;
 pub mod pipeline;
 pub mod preset;
 pub mod progress;
 pub mod report;
 pub mod runner;
 pub mod stages;
+pub mod surface;
 
 pub use artifacts::{Artifact, ArtifactError, write_artifacts};
 pub use pipeline::{

@@ -2,7 +2,8 @@
 //! store in; one open mesh per garment over all frames out, with the job's quality report.
 //!
 //! `run` is the list of stages (modules of `stages/`); the runner restores, times and reports them.
-//! Surface and registration stages slot in between `curves` and `pose`.
+//! The implicit surfaces and their registration (`stages::surface`, `stages::register`) will run between
+//! `curves` and `pose`; they are not in the list yet (see `Preset::surface`).
 
 use serde::{Deserialize, Serialize};
 
@@ -15,6 +16,7 @@ use super::stages::curves::Curves;
 use super::stages::curves2d::Curves2d;
 use super::stages::evaluate::Evaluate;
 use super::stages::pose::Pose;
+use super::stages::register::Registered;
 use super::stages::templates::Templates;
 use crate::body::BodyModel;
 use crate::capture::{BodyModelId, Capture};
@@ -33,6 +35,19 @@ pub struct ReconOptions {
     /// and the quickest preview).
     #[serde(default)]
     pub template_only: bool,
+    /// The surface stages' sizes instead of the preset's (tests and benchmarks; never from a request).
+    #[serde(skip)]
+    pub sizes: Option<super::surface::SurfaceOptions>,
+}
+
+impl ReconOptions {
+    /// The surface stages' sizes: the explicit ones, else the preset's (`None`: curve stages only).
+    pub fn surface(&self) -> Option<super::surface::SurfaceOptions> {
+        if self.template_only {
+            return None;
+        }
+        self.sizes.or_else(|| self.preset.surface())
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -49,6 +64,9 @@ pub enum ReconError {
     Body(#[from] crate::body::BodyError),
     #[error("template: {0}")]
     Template(#[from] TemplateError),
+    /// A garment's implicit surface could not be built or registered (a degenerate mesh or fit).
+    #[error("surface of {garment}: {message}")]
+    Surface { garment: GarmentType, message: String },
     #[error("cancelled")]
     Cancelled,
 }
@@ -57,7 +75,7 @@ pub enum ReconError {
 #[derive(Debug, Clone)]
 pub struct ReconResult {
     pub sequence: Sequence,
-    /// The garments' canonical meshes (aligned templates when the curve stages ran).
+    /// The garments' canonical meshes: registered to their implicit surfaces, or curve-aligned templates.
     pub templates: Vec<Template>,
     /// The fitted canonical feature curves (empty when no curves were observed).
     pub curves: Vec<Curve3d>,
@@ -105,7 +123,13 @@ pub fn run(
     let prepared = runner.run(&Templates, &garments)?;
     let observed = runner.run(&Curves2d, &&prepared)?;
     let fitted = runner.run(&Curves, &(&prepared, &observed))?;
-    let posed = runner.run(&Pose, &(&prepared, &fitted))?;
+    // The surface stages (`stages::surface`, `stages::register`) go here once they beat the curve stages;
+    // until then every frame poses the curve-aligned templates.
+    let registered = Registered {
+        templates: fitted.templates.clone(),
+        weights: prepared.weights.clone(),
+    };
+    let posed = runner.run(&Pose, &(&prepared, &fitted, &registered))?;
     let iou = runner.run(&Evaluate, &&posed)?;
     let report = Report::new(
         capture,
@@ -118,7 +142,7 @@ pub fn run(
     );
     Ok(ReconResult {
         sequence: posed.sequence,
-        templates: fitted.templates,
+        templates: registered.templates,
         curves: fitted.curves,
         curve_tracks: posed.curve_tracks,
         report,

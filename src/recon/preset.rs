@@ -4,6 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::curves::fit::FitOptions;
+use super::surface::SurfaceOptions;
+use super::surface::consistency::ConsistencyOptions;
+use super::surface::igr::IgrOptions;
 use crate::body::skinning;
 
 /// Named trade-offs between time and accuracy.
@@ -45,6 +48,38 @@ impl Preset {
             ..FitOptions::default()
         }
     }
+    /// The implicit-surface and registration stages' sizes; `None` runs the curve stages alone.
+    ///
+    /// No preset runs them yet: run at small sizes on a 6-frame synthetic capture, the registered surfaces
+    /// explained the masks worse than the curve-aligned templates (mean IoU 0.77 vs 0.88 for the top, 0.03 vs
+    /// 0.90 for the pants), so the pipeline keeps the curve stages until the surface stages beat them.
+    pub fn surface(self) -> Option<SurfaceOptions> {
+        None
+    }
+
+    /// The sizes the surface stages are meant to run at under this preset, once enabled.
+    pub fn surface_sizes(self) -> SurfaceOptions {
+        let (igr_steps, iterations, cells, final_cells, vertices) = match self {
+            Preset::Preview => (150, 60, 48, 64, 6_000),
+            Preset::Standard => (300, 120, 64, 96, 12_000),
+            Preset::High => (600, 300, 96, 128, 24_000),
+        };
+        SurfaceOptions {
+            igr: IgrOptions {
+                steps: igr_steps,
+                ..IgrOptions::default()
+            },
+            consistency: ConsistencyOptions {
+                iterations,
+                cells,
+                ..ConsistencyOptions::default()
+            },
+            final_cells,
+            registered_vertices: vertices,
+            ..SurfaceOptions::default()
+        }
+    }
+
     /// Evaluate mask IoU on every k-th frame.
     pub fn report_stride(self) -> usize {
         match self {

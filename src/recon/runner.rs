@@ -351,6 +351,7 @@ mod tests {
             garments: vec![],
             preset: Preset::Standard,
             template_only: false,
+            sizes: None,
         };
         // The second stage reports a fraction that goes back (a new phase starting from 0).
         let a = Doubler::new("a", 1.0, &[0.5]);
@@ -383,6 +384,7 @@ mod tests {
             garments: vec![],
             preset: Preset::Preview,
             template_only: false,
+            sizes: None,
         };
         let a = Doubler::new("a", 1.0, &[]);
         let store = MemoryCheckpoints::default();

@@ -2,6 +2,7 @@
 //! Shared by visibility tests, synthetic captures, metrics and the differentiable renderer.
 
 mod raster;
+pub mod splat;
 mod visibility;
 
 pub use raster::{

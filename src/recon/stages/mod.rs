@@ -5,6 +5,8 @@ pub mod curves;
 pub mod curves2d;
 pub mod evaluate;
 pub mod pose;
+pub mod register;
+pub mod surface;
 pub mod templates;
 
 /// A garment template as checkpoints keep it.

@@ -7,6 +7,7 @@ use super::super::curves::stage::{CurveTrack, curve_tracks};
 use super::super::pipeline::ReconError;
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::curves::Fitted;
+use super::register::Registered;
 use super::templates::Prepared;
 use crate::body::{BodyModel, NUM_JOINTS, ShapedBody};
 use crate::capture::Frame;
@@ -52,11 +53,15 @@ impl StageInfo for Pose {
 }
 
 impl Stage for Pose {
-    type Input<'i> = (&'i Prepared, &'i Fitted);
+    type Input<'i> = (&'i Prepared, &'i Fitted, &'i Registered);
     type Output = Posed;
     const CHECKPOINT_VERSION: Option<u32> = None;
 
-    fn run(&self, cx: &StageCx, &(prepared, fitted): &Self::Input<'_>) -> Result<Posed, ReconError> {
+    fn run(
+        &self,
+        cx: &StageCx,
+        &(prepared, fitted, garments): &Self::Input<'_>,
+    ) -> Result<Posed, ReconError> {
         let (capture, body) = (cx.run.capture, cx.run.body);
         let frames = capture.frames.len();
         let mut per_frame: Vec<Vec<Positions>> = Vec::with_capacity(frames);
@@ -66,7 +71,7 @@ impl Stage for Pose {
             let end = (start + CHUNK).min(frames);
             let posed: Vec<(Vec<Positions>, Positions)> = capture.frames[start..end]
                 .par_iter()
-                .map(|f| pose_frame(body, &prepared.shaped, &fitted.templates, &prepared.weights, f))
+                .map(|f| pose_frame(body, &prepared.shaped, &garments.templates, &garments.weights, f))
                 .collect();
             for (g, b) in posed {
                 per_frame.push(g);
@@ -74,8 +79,8 @@ impl Stage for Pose {
             }
             cx.progress(end as f64 / frames as f64, &[]);
         }
-        let curve_tracks = curve_tracks(&fitted.curves, &fitted.templates, &per_frame);
-        let tracks = fitted
+        let curve_tracks = curve_tracks(&fitted.curves, &garments.templates, &per_frame);
+        let tracks = garments
             .templates
             .iter()
             .enumerate()

@@ -1,0 +1,465 @@
+//! Mask-guided consistency (SelfRecon, REC-MV): each garment's marching-cubes proxy is posed into a batch
+//! of frames, splatted as a soft silhouette with the body and the other garments as occluders, scored by
+//! IoU against its parsing label, moved one step, and its SDF is pulled onto the moved vertices.
+//!
+//! The SDF step also keeps the zero set through the garment's curves and, for a bottom garment, across
+//! the cap of its waist (REC-MV's closed surface of a curve), which no mask sees under a top. The
+//! per-frame non-rigid deformation joins where [`Views::pose`] poses a point.
+
+use burn::optim::{AdamConfig, GradientsParams};
+use rayon::prelude::*;
+
+use super::net::Sdf;
+use super::proxy;
+use crate::body::NUM_JOINTS;
+use crate::camera::Camera;
+use crate::geometry::Mesh;
+use crate::geometry::marching_cubes::MarchingCubesError;
+use crate::metrics::SplitMix64;
+use crate::render::splat::{SplatError, SplatOptions, silhouette_loss};
+use crate::render::{MeshView, RasterOptions, RenderError, rasterize_world};
+
+/// What the loop sees of the frames it fits to.
+pub trait Views: Sync {
+    fn count(&self) -> usize;
+    /// Working image size (width, height) of every view.
+    fn size(&self) -> (usize, usize);
+    fn camera(&self, view: usize) -> &Camera;
+    /// The garment's parsing label in this view, dilated, at the working size.
+    fn target(&self, view: usize, garment: usize) -> &[bool];
+    /// The body posed into this view, drawn as an occluder (world space).
+    fn body(&self, view: usize) -> (&[[f32; 3]], &[[u32; 3]]);
+    /// Skinning weights of canonical points of a garment (fixed while the proxy is).
+    fn weights(&self, garment: usize, points: &[[f32; 3]]) -> Vec<[f32; NUM_JOINTS]>;
+    /// World positions of canonical points in a view, and per point the linear part of its transform.
+    fn pose(
+        &self,
+        view: usize,
+        points: &[[f32; 3]],
+        weights: &[[f32; NUM_JOINTS]],
+    ) -> (Vec<[f32; 3]>, Vec<[f32; 9]>);
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConsistencyOptions {
+    pub iterations: usize,
+    pub views_per_iteration: usize,
+    pub remesh_every: usize,
+    /// Marching-cubes cells along the garment box's side.
+    pub cells: usize,
+    pub splat: SplatOptions,
+    /// Largest vertex step per iteration in metres (the IoU gradient is normalized to it).
+    pub vertex_step: f32,
+    pub momentum: f32,
+    pub sdf_learning_rate: f64,
+    /// SDF steps per iteration: the SDF must follow the vertices before the next re-extraction resets them.
+    pub sdf_steps: usize,
+    /// Weights of the SDF step's terms: onto the moved vertices, through the curves, across the caps.
+    pub pull_weight: f32,
+    pub curve_weight: f32,
+    pub cap_weight: f32,
+    pub eikonal_weight: f32,
+    /// Eikonal points per step, near the proxy.
+    pub eikonal_points: usize,
+    pub seed: u64,
+}
+
+impl Default for ConsistencyOptions {
+    fn default() -> Self {
+        Self {
+            iterations: 120,
+            views_per_iteration: 2,
+            remesh_every: 20,
+            cells: 64,
+            splat: SplatOptions {
+                radius: 2.0,
+                ..SplatOptions::default()
+            },
+            vertex_step: 2e-3,
+            momentum: 0.9,
+            sdf_learning_rate: 1e-3,
+            sdf_steps: 1,
+            pull_weight: 1.0,
+            curve_weight: 1.0,
+            cap_weight: 1.0,
+            eikonal_weight: 0.1,
+            eikonal_points: 2048,
+            seed: 5,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConsistencyError {
+    #[error("marching cubes: {0}")]
+    MarchingCubes(#[from] MarchingCubesError),
+    #[error("splat: {0}")]
+    Splat(#[from] SplatError),
+    #[error("occluders: {0}")]
+    Render(#[from] RenderError),
+    #[error("garment {0}: the SDF has no zero set left")]
+    Vanished(usize),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Points the SDF of one garment must keep on its zero set besides the proxy: its curves, its caps.
+#[derive(Debug, Clone, Default)]
+pub struct Anchors {
+    pub curves: Vec<[f32; 3]>,
+    pub caps: Vec<[f32; 3]>,
+}
+
+/// One garment's proxy between re-extractions.
+struct Proxy {
+    mesh: Mesh,
+    weights: Vec<[f32; NUM_JOINTS]>,
+    velocity: Vec<[f32; 3]>,
+}
+
+/// A garment's proxy in one view: world positions and each vertex's 3x3 linear map (row-major).
+type Posed = (Vec<[f32; 3]>, Vec<[f32; 9]>);
+/// Per garment the batch's mean mask loss, and per garment and vertex its canonical gradient.
+type MaskGradients = (Vec<f64>, Vec<Vec<[f32; 3]>>);
+
+/// Mean mask loss per iteration, per garment: what progress shows and tests check.
+pub type LossHistory = Vec<Vec<f64>>;
+
+/// Runs the loop on every garment's SDF (autodiff device) jointly, since each occludes the others.
+/// `iteration_done(i, losses)` is called after each iteration and cancels when it returns false.
+pub fn optimize(
+    sdfs: &mut Vec<Sdf>,
+    anchors: &[Anchors],
+    views: &dyn Views,
+    options: &ConsistencyOptions,
+    mut iteration_done: impl FnMut(usize, &[f64]) -> bool,
+) -> Result<LossHistory, ConsistencyError> {
+    let mut optims: Vec<_> = sdfs.iter().map(|_| AdamConfig::new().init()).collect();
+    let mut proxies: Vec<Proxy> = Vec::new();
+    let mut rng = SplitMix64::new(options.seed);
+    let mut history = Vec::with_capacity(options.iterations);
+    for it in 0..options.iterations {
+        if it % options.remesh_every.max(1) == 0 {
+            proxies = remesh(sdfs, views, options)?;
+        }
+        let batch: Vec<usize> = (0..options.views_per_iteration)
+            .map(|k| (it * options.views_per_iteration + k) * 7919 % views.count().max(1))
+            .collect();
+        let (losses, gradients) = mask_gradients(&proxies, views, &batch, options)?;
+        for (proxy, g) in proxies.iter_mut().zip(&gradients) {
+            step_vertices(proxy, g, options);
+        }
+        let pulled: Vec<Sdf> = std::mem::take(sdfs)
+            .into_iter()
+            .zip(optims.iter_mut())
+            .enumerate()
+            .map(|(g, (mut sdf, optim))| {
+                for _ in 0..options.sdf_steps.max(1) {
+                    sdf = pull_sdf(
+                        sdf,
+                        optim,
+                        &proxies[g].mesh.vertices,
+                        &anchors[g],
+                        options,
+                        &mut rng,
+                    );
+                }
+                sdf
+            })
+            .collect();
+        *sdfs = pulled;
+        let done = iteration_done(it, &losses);
+        history.push(losses);
+        if !done {
+            return Err(ConsistencyError::Cancelled);
+        }
+    }
+    Ok(history)
+}
+
+fn remesh(
+    sdfs: &[Sdf],
+    views: &dyn Views,
+    options: &ConsistencyOptions,
+) -> Result<Vec<Proxy>, ConsistencyError> {
+    sdfs.iter()
+        .enumerate()
+        .map(|(g, sdf)| {
+            let surface = proxy::extract(sdf, options.cells)?;
+            if surface.mesh.vertices.is_empty() {
+                return Err(ConsistencyError::Vanished(g));
+            }
+            let weights = views.weights(g, &surface.mesh.vertices);
+            let n = surface.mesh.vertices.len();
+            Ok(Proxy {
+                mesh: surface.mesh,
+                weights,
+                velocity: vec![[0.0; 3]; n],
+            })
+        })
+        .collect()
+}
+
+/// Per garment the mean mask loss over the batch and the canonical gradient of its sum.
+fn mask_gradients(
+    proxies: &[Proxy],
+    views: &dyn Views,
+    batch: &[usize],
+    options: &ConsistencyOptions,
+) -> Result<MaskGradients, ConsistencyError> {
+    let mut losses = vec![0.0; proxies.len()];
+    let mut gradients: Vec<Vec<[f32; 3]>> = proxies
+        .iter()
+        .map(|p| vec![[0.0; 3]; p.mesh.vertices.len()])
+        .collect();
+    let (width, height) = views.size();
+    for &view in batch {
+        let posed: Vec<Posed> = proxies
+            .par_iter()
+            .map(|p| views.pose(view, &p.mesh.vertices, &p.weights))
+            .collect();
+        let camera = views.camera(view);
+        for g in 0..proxies.len() {
+            let depth = occluder_depth(views, view, proxies, &posed, g)?;
+            let loss = silhouette_loss(
+                camera,
+                width,
+                height,
+                &posed[g].0,
+                &depth,
+                views.target(view, g),
+                &options.splat,
+            )?;
+            losses[g] += loss.loss / batch.len() as f64;
+            let linear = &posed[g].1;
+            for ((acc, gw), a) in gradients[g].iter_mut().zip(&loss.gradient).zip(linear) {
+                // Canonical gradient: A^T times the world gradient (A row-major 3x3).
+                for k in 0..3 {
+                    acc[k] += a[k] * gw[0] + a[3 + k] * gw[1] + a[6 + k] * gw[2];
+                }
+            }
+        }
+    }
+    Ok((losses, gradients))
+}
+
+/// The camera depth of the body and of every garment but `garment`, per pixel.
+fn occluder_depth(
+    views: &dyn Views,
+    view: usize,
+    proxies: &[Proxy],
+    posed: &[Posed],
+    garment: usize,
+) -> Result<Vec<f32>, ConsistencyError> {
+    let (width, height) = views.size();
+    let camera = views.camera(view);
+    let (body_vertices, body_faces) = views.body(view);
+    let mut meshes: Vec<MeshView> = vec![(body_vertices, body_faces)];
+    for (g, p) in proxies.iter().enumerate() {
+        if g != garment {
+            meshes.push((posed[g].0.as_slice(), p.mesh.faces.as_slice()));
+        }
+    }
+    let raster = rasterize_world(
+        &meshes,
+        |p| camera.screen(p),
+        width,
+        height,
+        &RasterOptions::default(),
+    )?;
+    Ok(raster.depth)
+}
+
+/// One momentum step along the normalized negative gradient: the vertex with the largest gradient moves
+/// by `vertex_step`, the rest in proportion (an IoU gradient's scale depends on the image, not the shape).
+fn step_vertices(proxy: &mut Proxy, gradient: &[[f32; 3]], options: &ConsistencyOptions) {
+    let largest = gradient
+        .iter()
+        .map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt())
+        .fold(0.0f32, f32::max);
+    if largest <= 0.0 || !largest.is_finite() {
+        return;
+    }
+    let scale = options.vertex_step / largest;
+    for ((v, vel), g) in proxy
+        .mesh
+        .vertices
+        .iter_mut()
+        .zip(&mut proxy.velocity)
+        .zip(gradient)
+    {
+        for k in 0..3 {
+            vel[k] = options.momentum * vel[k] - scale * g[k];
+            v[k] += vel[k] * (1.0 - options.momentum);
+        }
+    }
+}
+
+/// One Adam step of the SDF towards the moved proxy, the anchors, and unit gradient near the proxy.
+fn pull_sdf(
+    mut sdf: Sdf,
+    optim: &mut burn::optim::ModuleOptimizer,
+    proxy: &[[f32; 3]],
+    anchors: &Anchors,
+    options: &ConsistencyOptions,
+    rng: &mut SplitMix64,
+) -> Sdf {
+    let scale = sdf.normalization.scale;
+    let unit_abs_mean = |points: &[[f32; 3]]| sdf.query(points, false).value.div_scalar(scale).abs().mean();
+    let mut loss = unit_abs_mean(proxy).mul_scalar(options.pull_weight);
+    if !anchors.curves.is_empty() {
+        loss = loss + unit_abs_mean(&anchors.curves).mul_scalar(options.curve_weight);
+    }
+    if !anchors.caps.is_empty() {
+        loss = loss + unit_abs_mean(&anchors.caps).mul_scalar(options.cap_weight);
+    }
+    let near: Vec<[f32; 3]> = (0..options.eikonal_points)
+        .map(|_| {
+            let p = proxy[(rng.next_u64() % proxy.len().max(1) as u64) as usize];
+            p.map(|c| c + 0.02 * scale * (2.0 * rng.next_f64() as f32 - 1.0))
+        })
+        .collect();
+    if let Some(gradient) = sdf.query(&near, true).gradient {
+        let norms = gradient.powi_scalar(2).sum_dim(1).add_scalar(1e-12).sqrt();
+        loss = loss
+            + norms
+                .sub_scalar(1.0)
+                .powi_scalar(2)
+                .mean()
+                .mul_scalar(options.eikonal_weight);
+    }
+    let grads = GradientsParams::from_grads(loss.backward(), &sdf.net);
+    sdf.net = optim.step(options.sdf_learning_rate, sdf.net, grads);
+    sdf
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::mesh::{dot, norm, sub};
+    use crate::recon::surface::net::{Normalization, SdfConfig};
+    use burn::prelude::Device;
+
+    const SIDE: usize = 64;
+    const TRUE_RADIUS: f32 = 0.24;
+
+    /// Four cameras around a sphere at the origin; each target is the true sphere's silhouette.
+    struct Spheres {
+        cameras: Vec<Camera>,
+        targets: Vec<Vec<bool>>,
+    }
+
+    impl Spheres {
+        fn new() -> Self {
+            let cameras: Vec<Camera> = (0..4)
+                .map(|k| {
+                    let a = std::f64::consts::FRAC_PI_2 * k as f64;
+                    let (s, c) = a.sin_cos();
+                    // Camera axes as rows: right, down, forward (towards the origin from distance 1.5).
+                    let rotation = [[c, 0.0, -s], [0.0, -1.0, 0.0], [-s, 0.0, -c]];
+                    let eye = [1.5 * s, 0.0, 1.5 * c];
+                    let translation =
+                        [0, 1, 2].map(|i| -(0..3).map(|j| rotation[i][j] * eye[j]).sum::<f64>());
+                    Camera {
+                        rotation,
+                        translation,
+                        ..Camera::identity(80.0, 80.0, 31.5, 31.5)
+                    }
+                })
+                .collect();
+            let targets = cameras
+                .iter()
+                .map(|cam| {
+                    (0..SIDE * SIDE)
+                        .map(|i| {
+                            let (o, d) = cam.pixel_ray((i % SIDE) as f32, (i / SIDE) as f32);
+                            let t = -dot(o, d);
+                            let closest = [0, 1, 2].map(|k| o[k] + t * d[k]);
+                            norm(sub(closest, [0.0; 3])) <= TRUE_RADIUS
+                        })
+                        .collect()
+                })
+                .collect();
+            Self { cameras, targets }
+        }
+    }
+
+    impl Views for Spheres {
+        fn count(&self) -> usize {
+            self.cameras.len()
+        }
+        fn size(&self) -> (usize, usize) {
+            (SIDE, SIDE)
+        }
+        fn camera(&self, view: usize) -> &Camera {
+            &self.cameras[view]
+        }
+        fn target(&self, view: usize, _: usize) -> &[bool] {
+            &self.targets[view]
+        }
+        fn body(&self, _: usize) -> (&[[f32; 3]], &[[u32; 3]]) {
+            (&[], &[])
+        }
+        fn weights(&self, _: usize, points: &[[f32; 3]]) -> Vec<[f32; NUM_JOINTS]> {
+            vec![[0.0; NUM_JOINTS]; points.len()]
+        }
+        fn pose(
+            &self,
+            _: usize,
+            points: &[[f32; 3]],
+            _: &[[f32; NUM_JOINTS]],
+        ) -> (Vec<[f32; 3]>, Vec<[f32; 9]>) {
+            let identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+            (points.to_vec(), vec![identity; points.len()])
+        }
+    }
+
+    fn mean_radius(sdf: &Sdf) -> f32 {
+        let mesh = proxy::extract(sdf, 48).unwrap().mesh;
+        mesh.vertices.iter().map(|&p| norm(p)).sum::<f32>() / mesh.vertices.len() as f32
+    }
+
+    /// A sphere too large for its silhouettes shrinks towards the true one under the mask loop alone. It does
+    /// so slowly (8-18% of the gap in 60 iterations); how fast decides whether presets can use it.
+    #[test]
+    fn the_masks_pull_a_too_large_sphere_towards_the_true_one() {
+        let device = Device::flex().autodiff();
+        let config = SdfConfig {
+            width: 64,
+            hidden_layers: 3,
+            init_radius: 0.6,
+        };
+        let norm = Normalization {
+            center: [0.0; 3],
+            scale: 0.5,
+        };
+        let mut sdfs = vec![Sdf::new(config, norm, 3, &device)];
+        let start = mean_radius(&sdfs[0]);
+        let options = ConsistencyOptions {
+            iterations: 60,
+            remesh_every: 10,
+            cells: 32,
+            eikonal_points: 512,
+            ..ConsistencyOptions::default()
+        };
+        let history = optimize(
+            &mut sdfs,
+            &[Anchors::default()],
+            &Spheres::new(),
+            &options,
+            |_, _| true,
+        )
+        .unwrap();
+        let end = mean_radius(&sdfs[0]);
+        println!(
+            "radius {start} -> {end}; mask loss {first} -> {last}",
+            first = history[0][0],
+            last = history[history.len() - 1][0]
+        );
+        // Measured: 0.441 -> 0.404 and 0.441 -> 0.425 m in two builds, truth 0.24: inwards, slowly.
+        assert!(
+            end < start - 0.005 && end > TRUE_RADIUS - 0.02,
+            "radius {start} -> {end}, truth {TRUE_RADIUS}"
+        );
+    }
+}
