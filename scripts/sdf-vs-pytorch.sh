@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Our SDF training step (the `sdf` bench) against the same step in PyTorch on this CPU (flush-denormal on, its
 # fastest setting), at 1 and 2 threads: ROUNDS interleaved rounds (burn 1, torch 1, burn 2, torch 2), medians,
-# and the ratio burn/torch, which must be at least 0.5 at both thread counts (exit 1 otherwise).
+# and the ratio burn/torch, which must be at least 0.5 at both thread counts (exit 1 otherwise). Run it on a
+# quiet machine: it warns when PyTorch's 1-thread run did not get a whole core.
 # Usage: scripts/sdf-vs-pytorch.sh [ROUNDS]   (default 3)
 # SDF_BENCH_CMD replaces `cargo bench --bench sdf --` (it gets `--json --threads N` appended and must print
 # a {"framework":"burn",...,"steps_per_second":X} line); TORCH_VENV (default /work/venv-torch) is the venv
@@ -26,6 +27,7 @@ if [ -z "${SDF_BENCH_CMD:-}" ]; then
   # Build first so no round times the compiler.
   (cd "$here/.." && cargo bench --bench sdf --no-run) >&2
 fi
+load_start=$(cut -d' ' -f1 /proc/loadavg 2>/dev/null || echo '?')
 results=$(mktemp)
 trap 'rm -f "$results"' EXIT
 
@@ -55,7 +57,7 @@ for round in $(seq "$rounds"); do
   done
 done
 
-"$py" - "$results" <<'PY'
+"$py" - "$results" "$load_start" "$(cut -d' ' -f1 /proc/loadavg 2>/dev/null || echo '?')" <<'PY'
 import json, statistics, sys
 
 MIN_RATIO = 0.5
@@ -71,6 +73,13 @@ for threads in (1, 2):
     cell = lambda v: f"{statistics.median(v):.2f} [{min(v):.2f}-{max(v):.2f}]"
     print(f"{threads:>7} {cell(burn):>22} {cell(torch):>22} {ratio:>10.2f}")
 print(f"medians of {len(rates('burn', 1))} interleaved rounds [min-max]; the ratio must be at least {MIN_RATIO}")
+print(f"load average {sys.argv[2]} at the start, {sys.argv[3]} at the end")
+# A 1-thread job that gets less than 90 % of a core shared it; PyTorch's 2-thread OpenMP barriers then
+# collapse far more than burn does, so a busy machine flatters the 2-thread ratio.
+busy = [r["cpu_over_wall"] for r in runs if r["framework"] == "pytorch" and r["threads"] == 1]
+if statistics.median(busy) < 0.9:
+    print(f"WARNING: the CPU was shared (PyTorch 1-thread CPU/wall {statistics.median(busy):.2f}); "
+          "rerun on a quiet machine", file=sys.stderr)
 if failed:
     print(f"FAIL: burn is below {MIN_RATIO} of PyTorch", file=sys.stderr)
 sys.exit(1 if failed else 0)
