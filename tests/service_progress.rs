@@ -107,5 +107,11 @@ async fn progress_never_goes_backwards_over_sse_or_polling() {
         .filter(|e| e.kind == "stage_finished")
         .map(|e| e.data["data"]["stage"].as_str().unwrap())
         .collect();
-    assert_eq!(stages, recmv::recon::stage_names());
+    let preview = recmv::recon::ReconOptions {
+        garments: Vec::new(),
+        preset: recmv::recon::Preset::Preview,
+        template_only: false,
+        sizes: None,
+    };
+    assert_eq!(stages, recmv::recon::stage_names(&preview));
 }

@@ -2,8 +2,8 @@
 //! store in; one open mesh per garment over all frames out, with the job's quality report.
 //!
 //! `run` is the list of stages (modules of `stages/`); the runner restores, times and reports them.
-//! The implicit surfaces and their registration (`stages::surface`, `stages::register`) will run between
-//! `curves` and `pose`; they are not in the list yet (see `Preset::surface`).
+//! The implicit surfaces and their registration (`stages::surface`, `stages::register`) run between
+//! `curves` and `pose` when the options give them sizes (see `Preset::surface`).
 
 use serde::{Deserialize, Serialize};
 
@@ -16,7 +16,8 @@ use super::stages::curves::Curves;
 use super::stages::curves2d::Curves2d;
 use super::stages::evaluate::Evaluate;
 use super::stages::pose::Pose;
-use super::stages::register::Registered;
+use super::stages::register::{Register, Registered};
+use super::stages::surface::Surface;
 use super::stages::templates::Templates;
 use crate::body::BodyModel;
 use crate::capture::{BodyModelId, Capture};
@@ -93,14 +94,19 @@ pub fn keyframe_indices(frames: usize, count: usize) -> Vec<usize> {
     out
 }
 
-/// The pipeline's stages, in order: what overall progress is laid out over.
-pub fn stages() -> [&'static dyn StageInfo; 5] {
-    [&Templates, &Curves2d, &Curves, &Pose, &Evaluate]
+/// The pipeline's stages under `options`, in order: what overall progress is laid out over.
+pub fn stages(options: &ReconOptions) -> Vec<&'static dyn StageInfo> {
+    let mut list: Vec<&'static dyn StageInfo> = vec![&Templates, &Curves2d, &Curves];
+    if options.surface().is_some() {
+        list.extend([&Surface as &dyn StageInfo, &Register]);
+    }
+    list.extend([&Pose as &dyn StageInfo, &Evaluate]);
+    list
 }
 
-/// Stage names in the order a run reports them.
-pub fn stage_names() -> Vec<&'static str> {
-    stages().iter().map(|s| s.name()).collect()
+/// Stage names in the order a run under `options` reports them.
+pub fn stage_names(options: &ReconOptions) -> Vec<&'static str> {
+    stages(options).iter().map(|s| s.name()).collect()
 }
 
 /// Runs the pipeline. Everything parallel runs on the caller's rayon pool (`pool.install(|| run(..))`),
@@ -119,15 +125,18 @@ pub fn run(
         body,
         options,
     };
-    let mut runner = Runner::new(cx, &stages(), progress, cancel, checkpoints);
+    let mut runner = Runner::new(cx, &stages(options), progress, cancel, checkpoints);
     let prepared = runner.run(&Templates, &garments)?;
     let observed = runner.run(&Curves2d, &&prepared)?;
     let fitted = runner.run(&Curves, &(&prepared, &observed))?;
-    // The surface stages (`stages::surface`, `stages::register`) go here once they beat the curve stages;
-    // until then every frame poses the curve-aligned templates.
-    let registered = Registered {
-        templates: fitted.templates.clone(),
-        weights: prepared.weights.clone(),
+    let registered = if options.surface().is_some() {
+        let surfaces = runner.run(&Surface, &(&prepared, &fitted))?;
+        runner.run(&Register, &(&prepared, &fitted, &surfaces))?
+    } else {
+        Registered {
+            templates: fitted.templates.clone(),
+            weights: prepared.weights.clone(),
+        }
     };
     let posed = runner.run(&Pose, &(&prepared, &fitted, &registered))?;
     let iou = runner.run(&Evaluate, &&posed)?;

@@ -3,6 +3,7 @@
 
 pub mod blobs;
 pub mod failure;
+pub mod migrations;
 mod removal;
 pub mod request;
 pub mod scratch;

@@ -15,8 +15,6 @@ use super::{
     StoreResult,
 };
 
-pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
-
 #[derive(Clone)]
 pub struct SqliteStore {
     pool: SqlitePool,
@@ -69,7 +67,7 @@ impl SqliteStore {
             .max_connections(8)
             .connect_with(options)
             .await?;
-        MIGRATOR.run(&pool).await?;
+        super::migrations::migrator().run(&pool).await?;
         Ok(SqliteStore { pool })
     }
 

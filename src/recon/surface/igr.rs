@@ -1,5 +1,9 @@
 //! SDF initialization by implicit geometric regularization (IGR, Gropp et al. 2020): the network is fitted
-//! to oriented surface samples of the closed template (|f|, normal agreement) with the eikonal term in space.
+//! to oriented surface samples of the closed template (|f|, normal agreement) with the eikonal term in space,
+//! and to the signed distance of the closed template at points off it.
+//!
+//! The distance term is ours, not IGR's: the eikonal term alone leaves the sign of far space free, and a
+//! long-sleeved top's fit grew a spurious surface in a corner of its box larger than the garment itself.
 //!
 //! Losses are in network units (the garment's box spans [-1, 1]) so the weights mean the same for a skirt
 //! and a shirt. Batches come from a fixed pool of samples with a seeded stream: the same input gives the
@@ -8,8 +12,11 @@
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 
+use rayon::prelude::*;
+
 use super::net::Sdf;
-use crate::geometry::mesh::{Mesh, normalize};
+use crate::geometry::PointGrid;
+use crate::geometry::mesh::{Mesh, dot, normalize, sub};
 use crate::metrics::{SplitMix64, sample_surface_faces};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,6 +28,8 @@ pub struct IgrOptions {
     pub learning_rate: f64,
     pub normal_weight: f32,
     pub eikonal_weight: f32,
+    /// Weight of |f - d| at the space points, d the signed distance to the closed template.
+    pub distance_weight: f32,
     /// Spread of the near samples around the surface, in network units.
     pub near_sigma: f32,
     pub seed: u64,
@@ -35,6 +44,7 @@ impl Default for IgrOptions {
             learning_rate: 5e-3,
             normal_weight: 1.0,
             eikonal_weight: 0.1,
+            distance_weight: 1.0,
             near_sigma: 0.05,
             seed: 1,
         }
@@ -66,6 +76,7 @@ pub struct IgrLosses {
     pub surface: f32,
     pub normal: f32,
     pub eikonal: f32,
+    pub distance: f32,
 }
 
 /// Fits `sdf` (on an autodiff device) to `samples`; `step_done(step, losses)` is told after every step and
@@ -82,9 +93,10 @@ pub fn fit(
     if samples.points.is_empty() {
         return (sdf, last);
     }
+    let space = SpacePool::new(&sdf, samples, options, &mut rng);
     for step in 0..options.steps {
-        let (points, normals) = batch(&sdf, samples, options, &mut rng);
-        let (loss, losses) = igr_loss(&sdf, &points, &normals, options);
+        let batch = batch(samples, &space, options, &mut rng);
+        let (loss, losses) = igr_loss(&sdf, &batch, options);
         let grads = GradientsParams::from_grads(loss.backward(), &sdf.net);
         let lr = cosine_rate(options.learning_rate, step, options.steps);
         sdf.net = optim.step(lr, sdf.net, grads);
@@ -102,33 +114,71 @@ fn cosine_rate(start: f64, step: usize, steps: usize) -> f64 {
     start * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
 }
 
-/// The step's points: surface samples first (with their normals), then near and uniform space points.
-fn batch(
-    sdf: &Sdf,
-    samples: &OrientedSamples,
-    options: &IgrOptions,
-    rng: &mut SplitMix64,
-) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
-    let pool = samples.points.len();
-    let pick = |rng: &mut SplitMix64| (rng.next_u64() % pool as u64) as usize;
+/// Space points with their signed distance to the closed template, drawn once: half near the surface,
+/// half uniform in the box. The distance is to the nearest sample, signed by that sample's normal.
+struct SpacePool {
+    points: Vec<[f32; 3]>,
+    distances: Vec<f32>,
+}
+
+/// Space points per batch element in the pool: enough variety, a one-off cost.
+const POOL_FACTOR: usize = 16;
+
+impl SpacePool {
+    fn new(sdf: &Sdf, samples: &OrientedSamples, options: &IgrOptions, rng: &mut SplitMix64) -> Self {
+        let (norm, sigma) = (sdf.normalization, options.near_sigma * sdf.normalization.scale);
+        let pool = samples.points.len() as u64;
+        let points: Vec<[f32; 3]> = (0..options.space_batch * POOL_FACTOR)
+            .map(|k| {
+                if k % 2 == 0 {
+                    let s = samples.points[(rng.next_u64() % pool) as usize];
+                    [0, 1, 2].map(|a| s[a] + sigma * gaussian(rng))
+                } else {
+                    [0, 1, 2].map(|a| norm.center[a] + norm.scale * (2.0 * rng.next_f64() as f32 - 1.0))
+                }
+            })
+            .collect();
+        // Cells of a twentieth of the box keep far queries to a few shells.
+        let grid = PointGrid::new(&samples.points, Some(norm.scale / 10.0));
+        let distances = points
+            .par_iter()
+            .map(|&p| {
+                grid.nearest(p).map_or(0.0, |(i, d2)| {
+                    let offset = sub(p, samples.points[i as usize]);
+                    d2.sqrt().copysign(dot(offset, samples.normals[i as usize]))
+                })
+            })
+            .collect();
+        Self { points, distances }
+    }
+}
+
+/// One step's points: surface samples with their normals, then space points with their distances.
+struct Batch {
+    points: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    distances: Vec<f32>,
+}
+
+fn batch(samples: &OrientedSamples, space: &SpacePool, options: &IgrOptions, rng: &mut SplitMix64) -> Batch {
     let mut points = Vec::with_capacity(options.surface_batch + options.space_batch);
     let mut normals = Vec::with_capacity(options.surface_batch);
     for _ in 0..options.surface_batch {
-        let i = pick(rng);
+        let i = (rng.next_u64() % samples.points.len() as u64) as usize;
         points.push(samples.points[i]);
         normals.push(samples.normals[i]);
     }
-    let (norm, sigma) = (sdf.normalization, options.near_sigma * sdf.normalization.scale);
-    for k in 0..options.space_batch {
-        let p = if k % 2 == 0 {
-            let s = samples.points[pick(rng)];
-            [0, 1, 2].map(|a| s[a] + sigma * gaussian(rng))
-        } else {
-            [0, 1, 2].map(|a| norm.center[a] + norm.scale * (2.0 * rng.next_f64() as f32 - 1.0))
-        };
-        points.push(p);
+    let mut distances = Vec::with_capacity(options.space_batch);
+    for _ in 0..options.space_batch {
+        let i = (rng.next_u64() % space.points.len().max(1) as u64) as usize;
+        points.push(space.points[i]);
+        distances.push(space.distances[i]);
     }
-    (points, normals)
+    Batch {
+        points,
+        normals,
+        distances,
+    }
 }
 
 fn gaussian(rng: &mut SplitMix64) -> f32 {
@@ -136,21 +186,19 @@ fn gaussian(rng: &mut SplitMix64) -> f32 {
     ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
 }
 
-/// The IGR loss on one batch: the first `normals.len()` points are on the surface.
-fn igr_loss(
-    sdf: &Sdf,
-    points: &[[f32; 3]],
-    normals: &[[f32; 3]],
-    options: &IgrOptions,
-) -> (Tensor<1>, IgrLosses) {
-    let on = normals.len();
-    let out = sdf.query(points, true);
+/// The loss on one batch: the first `normals.len()` points are on the surface.
+fn igr_loss(sdf: &Sdf, batch: &Batch, options: &IgrOptions) -> (Tensor<1>, IgrLosses) {
+    let (on, off) = (batch.normals.len(), batch.distances.len());
+    let out = sdf.query(&batch.points, true);
     let Some(gradient) = out.gradient else {
         unreachable!("queried with tangents")
     };
-    let value = out.value.narrow(0, 0, on).div_scalar(sdf.normalization.scale);
-    let surface = value.abs().mean();
-    let flat: Vec<f32> = normals.iter().flatten().copied().collect();
+    let unit = out.value.div_scalar(sdf.normalization.scale);
+    let surface = unit.clone().narrow(0, 0, on).abs().mean();
+    let target =
+        Tensor::<1>::from_floats(batch.distances.as_slice(), &sdf.device).div_scalar(sdf.normalization.scale);
+    let distance = (unit.narrow(0, on, off).reshape([off]) - target).abs().mean();
+    let flat: Vec<f32> = batch.normals.iter().flatten().copied().collect();
     let n = Tensor::<1>::from_floats(flat.as_slice(), &sdf.device).reshape([on, 3]);
     let normal = (gradient.clone().narrow(0, 0, on) - n)
         .powi_scalar(2)
@@ -162,12 +210,14 @@ fn igr_loss(
     let eikonal = norms.sub_scalar(1.0).powi_scalar(2).mean();
     let total = surface.clone()
         + normal.clone().mul_scalar(options.normal_weight)
-        + eikonal.clone().mul_scalar(options.eikonal_weight);
+        + eikonal.clone().mul_scalar(options.eikonal_weight)
+        + distance.clone().mul_scalar(options.distance_weight);
     let scalar = |t: Tensor<1>| t.into_scalar::<f32>();
     let losses = IgrLosses {
         surface: scalar(surface),
         normal: scalar(normal),
         eikonal: scalar(eikonal),
+        distance: scalar(distance),
     };
     (total, losses)
 }
