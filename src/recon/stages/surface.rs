@@ -22,8 +22,8 @@ pub struct Surface;
 /// A mesh as its checkpoint keeps it: vertices and faces.
 type SavedMesh = (Vec<[f32; 3]>, Vec<[u32; 3]>);
 
-/// Each garment's implicit surface and its marching-cubes mesh (canonical); both empty when the preset
-/// runs the curve stages alone.
+/// Each garment's implicit surface and its marching-cubes mesh (canonical); both empty when the options
+/// give no surface sizes (`recon::run` then skips this stage; a direct caller gets the empty value).
 pub struct Surfaces {
     pub sdfs: Vec<SdfWeights>,
     pub meshes: Vec<Mesh>,
