@@ -50,9 +50,11 @@ impl Preset {
     }
     /// The implicit-surface and registration stages' sizes; `None` runs the curve stages alone.
     ///
-    /// No preset runs them yet: run at small sizes on a 6-frame synthetic capture, the registered surfaces
-    /// explained the masks worse than the curve-aligned templates (mean IoU 0.77 vs 0.88 for the top, 0.03 vs
-    /// 0.90 for the pants), so the pipeline keeps the curve stages until the surface stages beat them.
+    /// No preset runs them yet. At `surface_sizes(Standard)` on four synthetic captures (20 frames, 256 px,
+    /// noise 0; CD in cm, surfaces vs curves) they won on three garments and lost on three: top 0.838 vs
+    /// 0.963 and pants 0.788 vs 0.796 (rotate, seed 3), skirt 1.528 vs 1.556 but its top 1.147 vs 1.091
+    /// (walk, seed 11), dress 1.459 vs 0.988 (rotate, seed 5); and a run took 95-192 s where the curve
+    /// stages take 5-10 s. The pipeline keeps the curve stages until the surface stages win everywhere.
     pub fn surface(self) -> Option<SurfaceOptions> {
         None
     }
@@ -60,9 +62,9 @@ impl Preset {
     /// The sizes the surface stages are meant to run at under this preset, once enabled.
     pub fn surface_sizes(self) -> SurfaceOptions {
         let (igr_steps, iterations, cells, final_cells, vertices) = match self {
-            Preset::Preview => (150, 60, 48, 64, 6_000),
-            Preset::Standard => (300, 120, 64, 96, 12_000),
-            Preset::High => (600, 300, 96, 128, 24_000),
+            Preset::Preview => (150, 30, 48, 64, 6_000),
+            Preset::Standard => (300, 60, 64, 96, 12_000),
+            Preset::High => (600, 150, 96, 128, 24_000),
         };
         SurfaceOptions {
             igr: IgrOptions {

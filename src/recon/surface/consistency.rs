@@ -9,7 +9,8 @@
 use burn::optim::{AdamConfig, GradientsParams};
 use rayon::prelude::*;
 
-use super::net::Sdf;
+use super::igr::{self, IgrOptions, OrientedSamples};
+use super::net::{Sdf, SdfWeights};
 use super::proxy;
 use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
@@ -54,6 +55,11 @@ pub struct ConsistencyOptions {
     pub sdf_learning_rate: f64,
     /// SDF steps per iteration: the SDF must follow the vertices before the next re-extraction resets them.
     pub sdf_steps: usize,
+    /// Steps of an IGR fit of each SDF to its moved proxy before every re-extraction (0: none). The pull
+    /// alone lags: on a pants and top capture, the moved proxies explained all views' masks better than at
+    /// the start (loss 0.077 -> 0.065) and their re-extracted SDFs worse (0.109).
+    pub refit_steps: usize,
+    pub refit_learning_rate: f64,
     /// Weights of the SDF step's terms: onto the moved vertices, through the curves, across the caps.
     pub pull_weight: f32,
     pub curve_weight: f32,
@@ -61,29 +67,39 @@ pub struct ConsistencyOptions {
     pub eikonal_weight: f32,
     /// Eikonal points per step, near the proxy.
     pub eikonal_points: usize,
+    /// Proxy vertices (and anchor points) per SDF step, drawn anew each step: the network's cost is per point,
+    /// and a few thousand of a proxy's 10-20 thousand vertices pull it as well.
+    pub pull_points: usize,
     pub seed: u64,
 }
 
 impl Default for ConsistencyOptions {
     fn default() -> Self {
         Self {
-            iterations: 120,
-            views_per_iteration: 2,
+            iterations: 60,
+            views_per_iteration: 4,
             remesh_every: 20,
             cells: 64,
+            // Measured on a top and pants (20 frames, 256 px): radius 2 with the label dilated by one pixel
+            // lowered the splat loss while the meshes' IoU fell (pants 0.903 -> 0.896); 1.25 raised both.
             splat: SplatOptions {
-                radius: 2.0,
+                radius: 1.25,
                 ..SplatOptions::default()
             },
             vertex_step: 2e-3,
             momentum: 0.9,
             sdf_learning_rate: 1e-3,
-            sdf_steps: 1,
+            // No pull by default: with the refit doing the following, the pull's extra steps made the top's
+            // masks worse on the capture above (its best SDF was then its first).
+            sdf_steps: 0,
+            refit_steps: 40,
+            refit_learning_rate: 2e-3,
             pull_weight: 1.0,
             curve_weight: 1.0,
             cap_weight: 1.0,
             eikonal_weight: 0.1,
             eikonal_points: 2048,
+            pull_points: usize::MAX,
             seed: 5,
         }
     }
@@ -99,6 +115,8 @@ pub enum ConsistencyError {
     Render(#[from] RenderError),
     #[error("garment {0}: the SDF has no zero set left")]
     Vanished(usize),
+    #[error("samples of the moved proxy: {0}")]
+    Samples(crate::metrics::MetricsError),
     #[error("cancelled")]
     Cancelled,
 }
@@ -138,9 +156,14 @@ pub fn optimize(
     let mut proxies: Vec<Proxy> = Vec::new();
     let mut rng = SplitMix64::new(options.seed);
     let mut history = Vec::with_capacity(options.iterations);
+    let mut best: Vec<Option<Best>> = sdfs.iter().map(|_| None).collect();
     for it in 0..options.iterations {
         if it % options.remesh_every.max(1) == 0 {
+            if it > 0 && options.refit_steps > 0 {
+                refit(sdfs, &proxies, options)?;
+            }
             proxies = remesh(sdfs, views, options)?;
+            keep_best(&mut best, sdfs, &proxies, views, options)?;
         }
         let batch: Vec<usize> = (0..options.views_per_iteration)
             .map(|k| (it * options.views_per_iteration + k) * 7919 % views.count().max(1))
@@ -154,7 +177,7 @@ pub fn optimize(
             .zip(optims.iter_mut())
             .enumerate()
             .map(|(g, (mut sdf, optim))| {
-                for _ in 0..options.sdf_steps.max(1) {
+                for _ in 0..options.sdf_steps {
                     sdf = pull_sdf(
                         sdf,
                         optim,
@@ -174,7 +197,77 @@ pub fn optimize(
             return Err(ConsistencyError::Cancelled);
         }
     }
+    if options.iterations > 0 {
+        if options.refit_steps > 0 {
+            refit(sdfs, &proxies, options)?;
+        }
+        let proxies = remesh(sdfs, views, options)?;
+        keep_best(&mut best, sdfs, &proxies, views, options)?;
+        for (sdf, best) in sdfs.iter_mut().zip(best) {
+            if let Some(restored) = best.and_then(|b| Sdf::from_weights(&b.weights, &sdf.device)) {
+                *sdf = restored;
+            }
+        }
+    }
     Ok(history)
+}
+
+/// Fits each SDF to its moved proxy (closed, outward) by IGR from where it is: surface, normals, eikonal
+/// and the signed distance to the proxy.
+fn refit(
+    sdfs: &mut Vec<Sdf>,
+    proxies: &[Proxy],
+    options: &ConsistencyOptions,
+) -> Result<(), ConsistencyError> {
+    let igr_options = IgrOptions {
+        steps: options.refit_steps,
+        learning_rate: options.refit_learning_rate,
+        seed: options.seed,
+        ..IgrOptions::default()
+    };
+    let fitted = std::mem::take(sdfs)
+        .into_iter()
+        .zip(proxies)
+        .map(|(sdf, proxy)| {
+            let samples = OrientedSamples::of_mesh(&proxy.mesh, REFIT_SAMPLES, options.seed)
+                .map_err(ConsistencyError::Samples)?;
+            Ok(igr::fit(sdf, &samples, &igr_options, |_, _| true).0)
+        })
+        .collect::<Result<Vec<Sdf>, ConsistencyError>>()?;
+    *sdfs = fitted;
+    Ok(())
+}
+
+/// Samples of a moved proxy an SDF is refitted to: about two per proxy vertex.
+const REFIT_SAMPLES: usize = 30_000;
+
+/// A garment's lowest mask loss over all views at a re-extraction so far, and its SDF then.
+struct Best {
+    loss: f64,
+    weights: SdfWeights,
+}
+
+/// Scores every garment's fresh proxy on all views and keeps each SDF that beats its best so far: a batch
+/// of two views is a noisy gradient, and on some captures the loop wandered off and ended worse than it
+/// began (a pants' mean IoU 0.90 -> 0.87); the loop's result is never worse than its start on the masks.
+fn keep_best(
+    best: &mut [Option<Best>],
+    sdfs: &[Sdf],
+    proxies: &[Proxy],
+    views: &dyn Views,
+    options: &ConsistencyOptions,
+) -> Result<(), ConsistencyError> {
+    let all: Vec<usize> = (0..views.count()).collect();
+    let (losses, _) = mask_gradients(proxies, views, &all, options)?;
+    for ((slot, sdf), loss) in best.iter_mut().zip(sdfs).zip(losses) {
+        if slot.as_ref().is_none_or(|b| loss < b.loss) {
+            *slot = Some(Best {
+                loss,
+                weights: sdf.weights(),
+            });
+        }
+    }
+    Ok(())
 }
 
 fn remesh(
@@ -295,6 +388,16 @@ fn step_vertices(proxy: &mut Proxy, gradient: &[[f32; 3]], options: &Consistency
     }
 }
 
+/// `count` of `points` drawn with replacement, or all of them when there are no more.
+fn subsample(points: &[[f32; 3]], count: usize, rng: &mut SplitMix64) -> Vec<[f32; 3]> {
+    if points.len() <= count {
+        return points.to_vec();
+    }
+    (0..count)
+        .map(|_| points[(rng.next_u64() % points.len() as u64) as usize])
+        .collect()
+}
+
 /// One Adam step of the SDF towards the moved proxy, the anchors, and unit gradient near the proxy.
 fn pull_sdf(
     mut sdf: Sdf,
@@ -305,13 +408,20 @@ fn pull_sdf(
     rng: &mut SplitMix64,
 ) -> Sdf {
     let scale = sdf.normalization.scale;
-    let unit_abs_mean = |points: &[[f32; 3]]| sdf.query(points, false).value.div_scalar(scale).abs().mean();
-    let mut loss = unit_abs_mean(proxy).mul_scalar(options.pull_weight);
+    // The root mean square rather than REC-MV's mean |f|: a vertex already on the zero set then pulls with
+    // no force, where under |f| each of the many that did not move pushes with full force in a random
+    // direction, and Adam scales that noise up to the size of the real steps.
+    let unit_rms = |points: &[[f32; 3]]| {
+        let unit = sdf.query(points, false).value.div_scalar(scale);
+        unit.powi_scalar(2).mean().add_scalar(1e-12).sqrt()
+    };
+    let mut draw = |points: &[[f32; 3]]| subsample(points, options.pull_points, rng);
+    let mut loss = unit_rms(&draw(proxy)).mul_scalar(options.pull_weight);
     if !anchors.curves.is_empty() {
-        loss = loss + unit_abs_mean(&anchors.curves).mul_scalar(options.curve_weight);
+        loss = loss + unit_rms(&draw(&anchors.curves)).mul_scalar(options.curve_weight);
     }
     if !anchors.caps.is_empty() {
-        loss = loss + unit_abs_mean(&anchors.caps).mul_scalar(options.cap_weight);
+        loss = loss + unit_rms(&draw(&anchors.caps)).mul_scalar(options.cap_weight);
     }
     let near: Vec<[f32; 3]> = (0..options.eikonal_points)
         .map(|_| {
@@ -419,8 +529,8 @@ mod tests {
         mesh.vertices.iter().map(|&p| norm(p)).sum::<f32>() / mesh.vertices.len() as f32
     }
 
-    /// A sphere too large for its silhouettes shrinks towards the true one under the mask loop alone. It does
-    /// so slowly (8-18% of the gap in 60 iterations); how fast decides whether presets can use it.
+    /// A sphere too large for its silhouettes shrinks towards the true one under the mask loop alone, its
+    /// SDF refitted to the moved proxy every ten iterations.
     #[test]
     fn the_masks_pull_a_too_large_sphere_towards_the_true_one() {
         let device = Device::flex().autodiff();
@@ -436,10 +546,10 @@ mod tests {
         let mut sdfs = vec![Sdf::new(config, norm, 3, &device)];
         let start = mean_radius(&sdfs[0]);
         let options = ConsistencyOptions {
-            iterations: 60,
+            iterations: 30,
             remesh_every: 10,
             cells: 32,
-            eikonal_points: 512,
+            refit_steps: 20,
             ..ConsistencyOptions::default()
         };
         let history = optimize(
