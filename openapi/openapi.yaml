@@ -91,6 +91,26 @@ paths:
         The body is the archive itself (not multipart). It is streamed to disk, validated, and kept under
         its content hash: the same bytes always answer the same capture id (200 when it already exists).
         Bodies over the server's upload limit answer 413.
+
+        A capture valid in form is then checked for sense, and refused with 422 `capture-implausible`
+        (each problem naming its file and field, e.g. `capture.json: frames[12].pose[3]`) when:
+
+        - a shape coefficient is outside [-5, 5] (`body.betas[i]`; `shape[i]` in smpl_rec.npz);
+        - a focal length gives a field of view outside [1°, 160°] across its image axis, i.e.
+          `2·atan(width / (2·fx))` (and the same for `fy` with the height), or fx / fy is beyond 2:1;
+        - the principal point is more than half an image outside the image (`cx` outside
+          [-0.5·width, 1.5·width], `cy` likewise with the height);
+        - a joint's axis-angle is not finite or longer than one turn (2π rad; degrees instead of radians);
+        - a frame's posed body is behind the camera (pelvis depth ≤ 0) or projects entirely outside the
+          image (`frames[i].trans`);
+        - the posed body disagrees with the person's mask (parsing label > 0), silhouette IoU under 0.5,
+          in more than half of the frames. The problem then also carries a `diagnosis` of the likely cause:
+          `flipped_camera_convention` (OpenGL's y up, z backward where OpenCV's y down, z forward is
+          expected), `upside_down` (a y-up root orientation in a y-down camera) or `other_poses` (the
+          parameters of another person or another video), and the `body_agreement` measured.
+
+        An accepted capture's summary reports `body_agreement`: per frame the IoU and the offset between
+        the body's and the person's centroids, and the frames under the threshold.
       requestBody:
         required: true
         description: |
@@ -179,6 +199,31 @@ paths:
           content:
             application/problem+json:
               schema: { $ref: "#/components/schemas/Problem" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/captures/{capture_id}/preview.png:
+    parameters:
+      - { $ref: "#/components/parameters/CaptureId" }
+    get:
+      tags: [captures]
+      operationId: capturePreview
+      summary: A contact sheet of the capture, to see whether the SMPL parameters fit.
+      description: |
+        Up to six frames, evenly spaced, in rows of three (each scaled to at most 256 px a side): the
+        parsing labels coloured over the frame, and the posed body's outline (white, edged in black)
+        drawn over them.
+      responses:
+        "200":
+          description: The contact sheet.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            image/png:
+              schema: { $ref: "#/components/schemas/Binary" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "429": { $ref: "#/components/responses/TooManyRequests" }
+        "404": { $ref: "#/components/responses/NotFound" }
         "500": { $ref: "#/components/responses/Internal" }
         "503": { $ref: "#/components/responses/Unavailable" }
   /v1/jobs:
@@ -568,7 +613,8 @@ components:
     Unprocessable:
       description: |
         `invalid-request`, `unknown-capture`, `idempotency-key-reused`, `capture-invalid` (with
-        `problems`), `capture-unreadable-archive`, `capture-unsafe-entry` (with `entry`).
+        `problems`), `capture-unreadable-archive`, `capture-unsafe-entry` (with `entry`),
+        `capture-implausible` (with `problems`, and `diagnosis` and `body_agreement` when the body was posed).
       headers:
         x-request-id: { $ref: "#/components/headers/RequestId" }
       content:
@@ -644,6 +690,14 @@ components:
               field: { type: [string, "null"] }
               message: { type: string }
         entry: { type: string, description: The refused archive entry (capture-unsafe-entry). }
+        diagnosis:
+          type: object
+          description: The likely cause when most frames disagree (capture-implausible).
+          required: [kind, message]
+          properties:
+            kind: { type: string, enum: [flipped_camera_convention, upside_down, other_poses] }
+            message: { type: string }
+        body_agreement: { $ref: "#/components/schemas/BodyAgreement" }
         limit: { type: integer, description: The limit in bytes that was exceeded. }
     GarmentType:
       type: string
@@ -704,6 +758,44 @@ components:
             properties:
               garment: { $ref: "#/components/schemas/GarmentType" }
               evidence: { type: string }
+        body_agreement:
+          description: |
+            The posed body against the person's mask (absent from captures stored before the check).
+          oneOf:
+            - { $ref: "#/components/schemas/BodyAgreement" }
+            - { type: "null" }
+    BodyAgreement:
+      type: object
+      required: [min_frame_iou, mean_iou, frames, disagreeing_frames, diagnosis]
+      properties:
+        min_frame_iou: { type: number, description: A frame disagrees under this IoU. }
+        mean_iou: { type: number }
+        frames:
+          type: array
+          items:
+            type: object
+            required: [frame, iou, offset, offset_px, body_pixels, person_pixels]
+            properties:
+              frame: { type: integer, minimum: 0 }
+              iou: { type: number, minimum: 0, maximum: 1 }
+              offset:
+                description: Body centroid minus person centroid, [dx, dy] in pixels; null when either is empty.
+                oneOf:
+                  - { type: array, items: { type: number }, minItems: 2, maxItems: 2 }
+                  - { type: "null" }
+              offset_px: { type: [number, "null"], description: The offset's length in pixels. }
+              body_pixels: { type: integer, minimum: 0 }
+              person_pixels: { type: integer, minimum: 0 }
+        disagreeing_frames:
+          type: array
+          items: { type: integer, minimum: 0 }
+        diagnosis:
+          oneOf:
+            - type: object
+              required: [kind]
+              properties:
+                kind: { type: string, enum: [flipped_camera_convention, upside_down, other_poses] }
+            - { type: "null" }
     CreateJob:
       type: object
       additionalProperties: false

@@ -7,6 +7,7 @@
 pub mod body;
 pub mod camera;
 pub mod capture;
+pub mod check;
 pub mod export;
 pub mod garment;
 pub mod geometry;

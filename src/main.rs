@@ -1,5 +1,5 @@
-//! The `recmv` command line: reconstruct a capture, make garment templates, synthesize and evaluate captures,
-//! run the demo. A thin layer: every command calls the library.
+//! The `recmv` command line: reconstruct or check a capture, make garment templates, synthesize and evaluate
+//! captures, run the demo. A thin layer: every command calls the library.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 use recmv::body::BodyModel;
 use recmv::capture::{self, Limits};
+use recmv::check;
 use recmv::garment::{GarmentType, make_template};
 use recmv::recon::{self, CancelToken, DirCheckpoints, Preset, ProgressEvent, ReconOptions};
 
@@ -44,6 +45,17 @@ enum Command {
         no_curves: bool,
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Check a capture as the service does at upload: its summary, the body's agreement with the video per
+    /// frame, and its problems; exits non-zero when the service would refuse it.
+    Check {
+        capture: PathBuf,
+        /// Also write the contact sheet (frames, labels coloured, the posed body outlined) as PNG.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary and the check as one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Write a synthetic capture with ground truth (gt/ beside capture.json).
     Synth {
@@ -227,6 +239,101 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
 
 type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
+/// `recmv check`: the summary and the check's report, printed; an error when the service would refuse.
+fn check_capture(path: &std::path::Path, out: Option<&std::path::Path>, json: bool, body: &BodyModel) -> CliResult {
+    let cap = capture::load(path, &Limits::default())?;
+    let summary = capture::summarize(&cap);
+    let report = check::measure(&cap, body, &check::CheckOptions::default())?;
+    if let Some(out) = out {
+        let sheet = check::contact_sheet(&cap, body, &check::SheetOptions::default())?;
+        std::fs::write(out, check::png_bytes(&sheet)?).map_err(|e| format!("writing {}: {e}", out.display()))?;
+    }
+    if json {
+        let value = serde_json::json!({ "summary": summary, "check": report, "refused": report.refused() });
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        print!("{}", check_text(&summary, &report));
+    }
+    if report.refused() {
+        return Err(format!(
+            "the service would refuse this capture ({} problem{})",
+            report.problems.len(),
+            if report.problems.len() == 1 { "" } else { "s" }
+        )
+        .into());
+    }
+    Ok(())
+}
+
+fn check_text(s: &capture::CaptureSummary, report: &check::CheckReport) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let names = |g: &[GarmentType]| g.iter().map(|g| g.as_str()).collect::<Vec<_>>().join(", ");
+    let _ = writeln!(
+        t,
+        "capture: {}, {} frames of {}x{} at {} fps, {} labels, body {}",
+        match s.format {
+            capture::CaptureFormat::Bundle => "recmv bundle",
+            capture::CaptureFormat::RecMv => "REC-MV layout",
+        },
+        s.frames,
+        s.image_size[0],
+        s.image_size[1],
+        s.fps,
+        s.scheme.as_str(),
+        s.body_model
+    );
+    let _ = writeln!(t, "labels (share of the person):");
+    for l in s.labels.iter().filter(|l| l.label != 0) {
+        let _ = writeln!(
+            t,
+            "  {:>2} {:<16} {:>5.1}%  in {} frames",
+            l.label,
+            l.name,
+            100.0 * l.person_fraction,
+            l.frames
+        );
+    }
+    let _ = writeln!(t, "garments named: {}", if s.garments.is_empty() { "none".into() } else { names(&s.garments) });
+    let _ = writeln!(t, "suggested garments:");
+    for g in &s.suggested_garments {
+        let _ = writeln!(t, "  {} ({})", g.garment, g.evidence);
+    }
+    match &report.body_agreement {
+        None => {
+            let _ = writeln!(t, "body agreement: not measured (the numbers are out of range)");
+        }
+        Some(a) => {
+            let _ = writeln!(
+                t,
+                "body agreement: mean IoU {:.3}; {} of {} frames under {}",
+                a.mean_iou,
+                a.disagreeing_frames.len(),
+                a.frames.len(),
+                a.min_frame_iou
+            );
+            let _ = writeln!(t, "  frame    IoU  offset px");
+            for f in &a.frames {
+                let offset = f.offset_px.map_or("-".to_string(), |o| format!("{o:.1}"));
+                let flag = if f.iou < a.min_frame_iou { "  disagrees" } else { "" };
+                let _ = writeln!(t, "  {:>5}  {:.3}  {offset:>9}{flag}", f.frame, f.iou);
+            }
+            if let Some(d) = &a.diagnosis {
+                let _ = writeln!(t, "diagnosis: {d}");
+            }
+        }
+    }
+    if report.problems.is_empty() {
+        let _ = writeln!(t, "problems: none");
+    } else {
+        let _ = writeln!(t, "problems:");
+        for p in &report.problems {
+            let _ = writeln!(t, "  {p}");
+        }
+    }
+    t
+}
+
 fn run(cli: Cli) -> CliResult {
     let body = || BodyModel::resolve(cli.body_model.as_deref());
     match cli.command {
@@ -281,6 +388,7 @@ fn run(cli: Cli) -> CliResult {
             }
             Ok(())
         }
+        Command::Check { capture, out, json } => check_capture(&capture, out.as_deref(), json, &body()?),
         Command::Synth { out, options } => {
             let t0 = Instant::now();
             let synth = recmv::synth::generate(&BodyModel::embedded()?, &options)?;

@@ -1,5 +1,6 @@
 //! Capture uploads: the body streams to the store's scratch area (hashed as it goes), is validated by the
-//! capture loader off the async runtime, then stored under its content hash; any failure leaves nothing.
+//! capture loader and the capture check off the async runtime, then stored under its content hash; any
+//! failure leaves nothing. The preview draws a stored capture's contact sheet.
 //! Deleting a capture takes its finished jobs along and frees its file once no tenant's capture shares it.
 
 use axum::body::Body;
@@ -13,6 +14,7 @@ use super::AppState;
 use super::error::{ApiError, ApiResult};
 use super::extract::{ApiPath, Tenant};
 use crate::capture::{self, CaptureError, Limits};
+use crate::check::{self, CheckOptions, SheetOptions};
 use crate::jobs::hex;
 use crate::store::{CaptureDeletion, CaptureRecord, now_ms, rfc3339};
 
@@ -130,23 +132,22 @@ pub async fn create(
         ..Limits::default()
     };
     let pool = app.validation_pool.clone();
+    let body = app.body.clone();
     let (summary, upload) = tokio::task::spawn_blocking(move || {
-        let summary = pool.install(|| capture::load(upload.path(), &limits).map(|c| capture::summarize(&c)));
+        let summary = pool.install(|| -> ApiResult<serde_json::Value> {
+            let capture = capture::load(upload.path(), &limits).map_err(|e| ApiError::Capture(as_upload(e)))?;
+            let summary = capture::summarize(&capture);
+            let report = check::check(&capture, &body, &CheckOptions::default())?;
+            let mut summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
+            summary["body_agreement"] =
+                serde_json::to_value(&report.body_agreement).map_err(|e| ApiError::Internal(e.to_string()))?;
+            Ok(summary)
+        });
         (summary, upload)
     })
     .await
     .map_err(|e| ApiError::Internal(format!("validation task: {e}")))?;
-    let summary = summary
-        .map_err(|e| match e {
-            // Paths inside problems are the scratch file's; the client knows its upload as "upload".
-            CaptureError::UnreadableArchive { reason, .. } => CaptureError::UnreadableArchive {
-                path: "upload".into(),
-                reason,
-            },
-            other => other,
-        })
-        .map_err(ApiError::Capture)?;
-    let summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let summary = summary?;
 
     // Held until the row is in: a delete of the last other capture of these bytes must not take the object.
     let _held = app.files.capture_lock().lock().await;
@@ -173,6 +174,17 @@ pub async fn create(
     }
 }
 
+/// Paths inside problems are the scratch file's; the client knows its upload as "upload".
+fn as_upload(e: CaptureError) -> CaptureError {
+    match e {
+        CaptureError::UnreadableArchive { reason, .. } => CaptureError::UnreadableArchive {
+            path: "upload".into(),
+            reason,
+        },
+        other => other,
+    }
+}
+
 fn respond(status: StatusCode, c: &CaptureRecord) -> Response {
     let mut resp = (status, axum::Json(view(c))).into_response();
     if let Ok(v) = HeaderValue::from_str(&format!("/v1/captures/{}", c.id)) {
@@ -190,6 +202,40 @@ pub async fn get_one(
         Some(c) => Ok(axum::Json(view(&c)).into_response()),
         None => Err(ApiError::NotFound(format!("no capture {id}"))),
     }
+}
+
+/// The contact sheet of a stored capture: a few frames, labels coloured, the posed body outlined. Drawn
+/// on the validation pool from a scratch copy, so it never takes a running job's cores.
+pub async fn preview(
+    State(app): State<AppState>,
+    tenant: Tenant,
+    ApiPath(id): ApiPath<String>,
+) -> ApiResult<Response> {
+    let Some(record) = app.store.get_capture(&tenant.0, &id).await? else {
+        return Err(ApiError::NotFound(format!("no capture {id}")));
+    };
+    let copy = app.files.capture_copy(&record.sha256, &record.format).await?;
+    let limits = Limits {
+        max_total_bytes: app.config.max_capture_bytes,
+        ..Limits::default()
+    };
+    let pool = app.validation_pool.clone();
+    let body = app.body.clone();
+    let png = tokio::task::spawn_blocking(move || {
+        pool.install(|| -> ApiResult<Vec<u8>> {
+            // Validated at upload; failing now is the server's trouble (changed limits), not the client's.
+            let capture = capture::load(copy.path(), &limits)
+                .map_err(|e| ApiError::Internal(format!("reloading capture {}: {e}", record.id)))?;
+            let sheet = check::contact_sheet(&capture, &body, &SheetOptions::default())?;
+            Ok(check::png_bytes(&sheet)?)
+        })
+    })
+    .await
+    .map_err(|e| ApiError::Internal(format!("preview task: {e}")))??;
+    let mut resp = png.into_response();
+    resp.headers_mut()
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static("image/png"));
+    Ok(resp)
 }
 
 pub async fn remove(

@@ -6,6 +6,7 @@ use axum::response::{IntoResponse, Response};
 use serde_json::json;
 
 use crate::capture::CaptureError;
+use crate::check::{CheckError, CheckReport};
 use crate::jobs::JobsError;
 use crate::store::{JobFailure, StoreError};
 
@@ -37,6 +38,9 @@ pub enum ApiError {
     IdempotencyKeyReused,
     #[error("{0}")]
     Capture(CaptureError),
+    /// Read and valid in form, but implausible or at odds with its own video (the capture check).
+    #[error("{}", .0.describe())]
+    CaptureRefused(Box<CheckReport>),
     #[error("{0}")]
     JobFinished(String),
     #[error("{0}")]
@@ -57,6 +61,15 @@ pub enum ApiError {
     Store(#[from] StoreError),
     #[error("{0}")]
     Internal(String),
+}
+
+impl From<CheckError> for ApiError {
+    fn from(e: CheckError) -> Self {
+        match e {
+            CheckError::Refused(report) => ApiError::CaptureRefused(report),
+            other => ApiError::Internal(format!("capture check: {other}")),
+        }
+    }
 }
 
 impl From<JobsError> for ApiError {
@@ -154,6 +167,11 @@ impl ApiError {
                     "The capture could not be written",
                 ),
             },
+            CaptureRefused(_) => (
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "capture-implausible",
+                "The capture cannot be right",
+            ),
             JobFinished(_) => (
                 StatusCode::CONFLICT,
                 "job-finished",
@@ -217,6 +235,15 @@ impl IntoResponse for ApiError {
         });
         match &self {
             ApiError::Capture(CaptureError::Invalid(problems)) => body["problems"] = json!(problems),
+            ApiError::CaptureRefused(report) => {
+                body["problems"] = json!(report.problems);
+                if let Some(a) = &report.body_agreement {
+                    if let Some(d) = &a.diagnosis {
+                        body["diagnosis"] = json!({ "kind": d.kind(), "message": d.to_string() });
+                    }
+                    body["body_agreement"] = json!(a);
+                }
+            }
             ApiError::Capture(CaptureError::UnsafeEntry { entry, .. }) => body["entry"] = json!(entry),
             ApiError::Capture(CaptureError::TooLarge { limit, .. }) | ApiError::PayloadTooLarge(limit) => {
                 body["limit"] = json!(limit)

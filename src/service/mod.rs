@@ -87,6 +87,8 @@ pub struct Inner {
     limiter: Option<limits::TenantLimiter>,
     /// Uploads are validated here, one at a time, so validation never takes a running job's cores.
     validation_pool: Arc<rayon::ThreadPool>,
+    /// The body model jobs run with; the capture check poses it too.
+    body: Arc<BodyModel>,
     http_latency: Histogram,
     thread_budget: usize,
 }
@@ -121,6 +123,12 @@ fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
             "/v1/captures/{capture_id}",
             Short,
             get(captures::get_one),
+        ),
+        (
+            Method::GET,
+            "/v1/captures/{capture_id}/preview.png",
+            Stream,
+            get(captures::preview),
         ),
         (
             Method::DELETE,
@@ -388,7 +396,8 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
     };
     let store: Arc<dyn JobStore> = Arc::new(store);
     let files = Arc::new(files);
-    let jobs = Jobs::new(store.clone(), files.clone(), Arc::new(body), jobs_config);
+    let body = Arc::new(body);
+    let jobs = Jobs::new(store.clone(), files.clone(), body.clone(), jobs_config);
     let limiter = limits::TenantLimiter::new(config.rate_limit_per_second, config.rate_limit_burst);
     let validation_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -402,6 +411,7 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         jobs,
         limiter,
         validation_pool: Arc::new(validation_pool),
+        body,
         http_latency: Histogram::new(&[
             0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0,
         ]),

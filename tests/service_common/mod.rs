@@ -10,10 +10,11 @@ use std::time::Duration;
 
 use futures_util::StreamExt;
 use image::{GrayImage, Luma, RgbImage};
-use recmv::body::{POSE_LEN, joint_index};
+use recmv::body::{BodyModel, POSE_LEN, joint_index};
 use recmv::camera::Camera;
 use recmv::capture::{self, BodyModelId, BodySpec, Capture, CaptureFormat, Frame, LabelScheme};
 use recmv::garment::GarmentType;
+use recmv::render::{RasterOptions, rasterize};
 
 pub struct Server {
     child: Child,
@@ -92,27 +93,37 @@ impl Drop for Server {
     }
 }
 
-/// A tiny capture: `frames` frames of 64x48, a person-shaped patch of upper clothes and pants labels.
+/// A tiny capture: `frames` frames of 64x48 whose person is the posed body itself (upper clothes above
+/// the pelvis, pants below), so it passes the capture check the way a well-fitted capture does.
 pub fn capture(frames: usize) -> Capture {
     let (w, h) = (64, 48);
+    let camera = Camera::identity(60.0, 60.0, 32.0, 24.0);
+    let body = BodyModel::embedded().unwrap();
+    let shaped = body.shaped(&[0.0; 10]).unwrap();
     let frames = (0..frames)
         .map(|i| {
             let mut pose = [0.0f32; POSE_LEN];
             pose[0] = std::f32::consts::PI;
             pose[joint_index("left_shoulder").unwrap() * 3 + 2] = -0.1 * i as f32;
-            let mut parsing = GrayImage::new(w, h);
-            for y in 8..40 {
-                for x in 24..40 {
-                    parsing.put_pixel(x, y, Luma([if y < 24 { 4 } else { 6 }]));
-                }
-            }
+            let trans = [0.0, 0.0, 3.0];
+            let posed = body.pose(&shaped, &pose, trans);
+            let screen: Vec<[f32; 3]> = posed.vertices.iter().map(|&p| camera.screen(p)).collect();
+            let raster = rasterize(&screen, &body.faces, w as usize, h as usize, &RasterOptions::default()).unwrap();
+            let pelvis_row = camera.project(posed.joints[0].map(|x| x as f32)).unwrap()[1];
+            let parsing = GrayImage::from_fn(w, h, |x, y| {
+                Luma([match raster.is_covered(x as i64, y as i64) {
+                    false => 0,
+                    true if (y as f32) < pelvis_row => 4,
+                    true => 6,
+                }])
+            });
             Frame {
                 index: i,
                 image: RgbImage::from_pixel(w, h, image::Rgb([90, 90, 90])),
                 parsing,
                 mask: None,
                 pose,
-                trans: [0.0, 0.0, 3.0],
+                trans,
                 curve_labels: vec![],
             }
         })
@@ -120,7 +131,7 @@ pub fn capture(frames: usize) -> Capture {
     Capture {
         fps: 25.0,
         image_size: [w, h],
-        camera: Camera::identity(60.0, 60.0, 32.0, 24.0),
+        camera,
         body: BodySpec {
             model: BodyModelId::OpenBodyV1,
             betas: [0.0; 10],
