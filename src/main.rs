@@ -294,7 +294,7 @@ fn check_text(s: &capture::CaptureSummary, report: &check::CheckReport) -> Strin
             l.frames
         );
     }
-    let _ = writeln!(t, "garments named: {}", if s.garments.is_empty() { "none".into() } else { names(&s.garments) });
+    let _ = writeln!(t, "garments named: {}", if s.garments.is_empty() { "none".into() } else { names(s.garments.as_slice()) });
     let _ = writeln!(t, "suggested garments:");
     for g in &s.suggested_garments {
         let _ = writeln!(t, "  {} ({})", g.garment, g.evidence);

@@ -156,7 +156,7 @@ fn absurd_numbers_are_refused_by_field() {
     assert_eq!(fields(&refused(&c)), vec!["capture.json: camera.fx"]);
 
     let mut c = good.clone();
-    c.frames[12 % 8].pose[3] = 45.0; // degrees
+    c.frames[4].pose[3] = 45.0; // degrees
     assert_eq!(fields(&refused(&c)), vec!["capture.json: frames[4].pose[3]"]);
 
     // One frame's body 3 m behind the camera, another's 10 m to the side: both named, the rest agree.

@@ -39,7 +39,13 @@ fn check_prints_the_summary_and_refuses_what_the_service_would() {
         assert!(stdout.contains(want), "missing {want:?} in:\n{stdout}");
     }
     // One line per frame in the agreement table.
-    assert_eq!(stdout.lines().filter(|l| l.trim_start().starts_with(|c: char| c.is_ascii_digit()) && l.contains("0.")).count() >= 4, true, "{stdout}");
+    let rows = stdout
+        .lines()
+        .skip_while(|l| !l.contains("frame    IoU"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .count();
+    assert_eq!(rows, 4, "{stdout}");
     let png = image::open(&sheet).unwrap();
     assert_eq!((png.width(), png.height()), (4 + 3 * 100, 4 + 2 * 100));
 

@@ -20,13 +20,25 @@ pub const PRINCIPAL_POINT_SLACK: f64 = 0.5;
 /// cause is degrees where radians belong.
 pub const MAX_AXIS_ANGLE: f32 = std::f32::consts::TAU;
 
+/// A number as a person reads it: plain near 1, in exponent form when huge or tiny.
+fn num(x: f64) -> String {
+    if x != 0.0 && x.is_finite() && !(1e-3..1e6).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
 /// Every number of `capture` outside its range, in file order.
 pub fn number_problems(capture: &Capture) -> Vec<Problem> {
     let names = Fields::of(capture.format);
     let mut out = Vec::new();
     for (i, &b) in capture.body.betas.iter().enumerate() {
         if !b.is_finite() || b.abs() > MAX_ABS_BETA {
-            out.push(names.beta(i, format!("{b} is outside [-{MAX_ABS_BETA}, {MAX_ABS_BETA}]")));
+            out.push(names.beta(
+                i,
+                format!("{} is outside [-{MAX_ABS_BETA}, {MAX_ABS_BETA}]", num(f64::from(b))),
+            ));
         }
     }
     out.extend(camera_problems(capture, &names));
@@ -65,8 +77,10 @@ fn camera_problems(capture: &Capture, names: &Fields) -> Vec<Problem> {
             out.push(names.camera(
                 key,
                 format!(
-                    "{f} px gives a field of view of {fov:.3}° across {side} px, outside \
-                     [{MIN_FOV_DEG}°, {MAX_FOV_DEG}°] (focal length in another unit?)"
+                    "{} px gives a field of view of {} degrees across {side} px, outside \
+                     [{MIN_FOV_DEG}, {MAX_FOV_DEG}] (a focal length in another unit?)",
+                    num(f),
+                    num(fov)
                 ),
             ));
         }
@@ -83,7 +97,10 @@ fn camera_problems(capture: &Capture, names: &Fields) -> Vec<Problem> {
         if !(lo..=hi).contains(&p) {
             out.push(names.camera(
                 key,
-                format!("{p} px is more than half an image outside the image (allowed [{lo}, {hi}])"),
+                format!(
+                    "{} px is more than half an image outside the image (allowed [{lo}, {hi}])",
+                    num(p)
+                ),
             ));
         }
     }

@@ -82,7 +82,7 @@ pub fn contact_sheet(capture: &Capture, body: &BodyModel, options: &SheetOptions
         use rayon::prelude::*;
         shown
             .par_iter()
-            .map(|&fi| {
+            .map(|&fi| -> Result<RgbImage, CheckError> {
                 let frame = &capture.frames[fi];
                 let image = imageops::resize(&frame.image, tw, th, FilterType::Triangle);
                 let labels = imageops::resize(&frame.parsing, tw, th, FilterType::Nearest);
@@ -106,7 +106,7 @@ pub fn contact_sheet(capture: &Capture, body: &BodyModel, options: &SheetOptions
                 }
                 Ok(tile)
             })
-            .collect::<Result<_, CheckError>>()?
+            .collect::<Result<_, _>>()?
     };
     let columns = options.columns.clamp(1, tiles.len().max(1)) as u32;
     let rows = (tiles.len() as u32).div_ceil(columns).max(1);
