@@ -32,7 +32,8 @@ pub(crate) struct Placement {
     pub pelvis_depth: f32,
     /// Share of the body's vertices in front of the camera plane.
     pub in_front: f64,
-    /// Pixel bounds [u_min, v_min, u_max, v_max] of the vertices in front; `None` when none are.
+    /// Pixel bounds [u_min, v_min, u_max, v_max] of the vertices in front, in the capture's pixels;
+    /// `None` when none are.
     pub bounds: Option<[f32; 4]>,
 }
 
@@ -104,6 +105,8 @@ pub(crate) fn body_silhouette(
             *b = [b[0].min(s[0]), b[1].min(s[1]), b[2].max(s[0]), b[3].max(s[1])];
         }
     }
+    // Bounds in the capture's own pixels, whatever the scale drawn at.
+    let bounds = bounds.map(|b| b.map(|x| ((f64::from(x) + 0.5) / scale - 0.5) as f32));
     let options = RasterOptions {
         parallel: false,
         ..RasterOptions::default()
@@ -154,7 +157,12 @@ pub(crate) fn compare(frame: usize, body: &[bool], person: &[bool], width: usize
     }
 }
 
+/// Longest side the agreement is measured at: larger frames are compared at a reduced scale, so memory
+/// stays bounded (a 16k-pixel-wide frame would need gigabytes of z-buffer) and the IoU hardly moves.
+pub(crate) const MAX_MEASURED_SIDE: u32 = 1024;
+
 /// Every frame's agreement and placement under `view`, in frame order, on the caller's rayon pool.
+/// Offsets are in the capture's pixels whatever the scale measured at.
 pub(crate) fn frames(
     body: &BodyModel,
     shaped: &ShapedBody,
@@ -163,13 +171,33 @@ pub(crate) fn frames(
     frames: &[usize],
     view: View,
 ) -> Result<Vec<(FrameAgreement, Placement)>, RenderError> {
-    let width = capture.image_size[0] as usize;
+    let [w, h] = capture.image_size;
+    let scale = (f64::from(MAX_MEASURED_SIDE) / f64::from(w.max(h).max(1))).min(1.0);
+    let (sw, sh) = (
+        ((f64::from(w) * scale).round() as u32).max(1),
+        ((f64::from(h) * scale).round() as u32).max(1),
+    );
     frames
         .par_iter()
         .map(|&fi| {
-            let (silhouette, placement) = body_silhouette(body, shaped, capture, camera, fi, view, 1.0)?;
-            let person = person_mask(&capture.frames[fi].parsing);
-            Ok((compare(fi, &silhouette, &person, width), placement))
+            let (silhouette, placement) = body_silhouette(body, shaped, capture, camera, fi, view, scale)?;
+            let parsing = &capture.frames[fi].parsing;
+            let person = if scale < 1.0 {
+                person_mask(&image::imageops::resize(
+                    parsing,
+                    sw,
+                    sh,
+                    image::imageops::FilterType::Nearest,
+                ))
+            } else {
+                person_mask(parsing)
+            };
+            let mut a = compare(fi, &silhouette, &person, sw as usize);
+            if scale < 1.0 {
+                a.offset = a.offset.map(|o| o.map(|x| x / scale));
+                a.offset_px = a.offset_px.map(|x| x / scale);
+            }
+            Ok((a, placement))
         })
         .collect()
 }
