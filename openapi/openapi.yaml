@@ -103,8 +103,9 @@ paths:
         - a joint's axis-angle is not finite or longer than one turn (2π rad; degrees instead of radians);
         - a frame's posed body is behind the camera (pelvis depth ≤ 0) or projects entirely outside the
           image (`frames[i].trans`);
-        - the posed body disagrees with the person's mask (parsing label > 0), silhouette IoU under 0.5,
-          in more than half of the frames. The problem then also carries a `diagnosis` of the likely cause:
+        - the posed body disagrees with the person's mask (parsing label > 0; skirt, dress and coat pixels
+          only where the body is, since they hang clear of it), silhouette IoU under 0.6, in more than half
+          of the frames. The problem then also carries a `diagnosis` of the likely cause:
           `flipped_camera_convention` (OpenGL's y up, z backward where OpenCV's y down, z forward is
           expected), `upside_down` (a y-up root orientation in a y-down camera) or `other_poses` (the
           parameters of another person or another video), and the `body_agreement` measured.

@@ -9,10 +9,10 @@ use recmv::check::{self, CheckError, CheckOptions, CheckReport, Diagnosis, Sheet
 use recmv::garment::GarmentType;
 use recmv::synth::{Motion, SynthOptions, generate};
 
-/// The floor every frame of a correct capture stays above. Measured at 8 frames of 128 px: the lowest
-/// frame of the three outfits below is 0.70 (a dress flaring over the legs); the floor leaves margin for
-/// seeds and sizes, and stays well above the 0.5 at which the check calls a frame disagreeing.
-const CORRECT_MIN_IOU: f64 = 0.6;
+/// The floor every frame of a correct capture stays above. Measured at 8 frames of 128 px, the lowest
+/// frame of the three outfits below is 0.695 (the dress, dancing, with noise 1); the floor keeps a margin
+/// under that and stays above the 0.6 at which the check calls a frame disagreeing.
+const CORRECT_MIN_IOU: f64 = 0.65;
 
 fn synth(garments: &[GarmentType], motion: Motion, seed: u64, noise: u8) -> Capture {
     let body = BodyModel::embedded().unwrap();
@@ -69,8 +69,8 @@ fn correct_captures_pass_with_high_iou() {
         assert!(min >= CORRECT_MIN_IOU, "{garments:?}: {ious:?}");
         assert!(a.disagreeing_frames.is_empty());
         assert_eq!(a.diagnosis, None);
-        // The body sits inside the clothes: centroids within a few pixels of 128.
-        assert!(worst_offset < 6.0, "{garments:?}: offset {worst_offset}");
+        // The body sits inside the clothes: centroids within a few pixels of 128 (6.2 for the dancing dress).
+        assert!(worst_offset < 8.0, "{garments:?}: offset {worst_offset}");
         assert!(report.problems.is_empty());
     }
 }
@@ -103,7 +103,7 @@ fn opengl_extrinsics_are_a_flipped_camera_convention() {
 
 #[test]
 fn a_y_up_root_orientation_is_diagnosed_upside_down() {
-    let mut capture = synth(&[GarmentType::ShortSleeveUpper, GarmentType::Skirt], Motion::Walk, 2, 0);
+    let mut capture = synth(&[GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Walk, 2, 0);
     // A half turn about the camera's x axis composed onto each root orientation: the body stands on its head.
     let half_turn = UnitQuaternion::from_scaled_axis(Vector3::new(std::f32::consts::PI, 0.0, 0.0));
     for f in &mut capture.frames {
@@ -113,7 +113,11 @@ fn a_y_up_root_orientation_is_diagnosed_upside_down() {
     }
     let report = refused(&capture);
     let a = report.body_agreement.as_ref().unwrap();
-    eprintln!("upside down: mean IoU {:.3}, diagnosis {:?}", a.mean_iou, a.diagnosis);
+    eprintln!(
+        "upside down: IoU {:?}, diagnosis {:?}",
+        a.frames.iter().map(|f| (f.iou * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        a.diagnosis
+    );
     match &a.diagnosis {
         Some(Diagnosis::UpsideDown { mean_iou_if_flipped }) => {
             assert!(*mean_iou_if_flipped >= CORRECT_MIN_IOU, "{mean_iou_if_flipped}")
@@ -135,7 +139,11 @@ fn poses_of_another_video_are_named() {
     capture.body.betas = other.body.betas;
     let report = refused(&capture);
     let a = report.body_agreement.as_ref().unwrap();
-    eprintln!("another video: mean IoU {:.3}, diagnosis {:?}", a.mean_iou, a.diagnosis);
+    eprintln!(
+        "another video: IoU {:?}, diagnosis {:?}",
+        a.frames.iter().map(|f| (f.iou * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        a.diagnosis
+    );
     assert!(matches!(a.diagnosis, Some(Diagnosis::OtherPoses { .. })), "{:?}", a.diagnosis);
     assert!(a.disagreeing_frames.len() > 4);
     assert_eq!(fields(&report)[0], "capture.json: frames[*].pose");

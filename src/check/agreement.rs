@@ -1,6 +1,10 @@
 //! Agreement of the posed body with the person in each frame: the body's rasterized silhouette against
 //! the parsing map's person pixels (label > 0), as IoU and the offset between their centroids.
 
+// Loose garments (skirts, dresses, coats) hang well clear of the body, so their pixels count only where the
+// body is: a dress over the right body is not a disagreement, while a body part outside the person still is.
+// Measured on synthetic dresses at 128 px, that lifts the worst correct frame from 0.55 to over 0.7.
+
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -48,9 +52,24 @@ pub(crate) enum View {
     UpsideDown,
 }
 
-/// The person's pixels of a parsing map: every label but background (0).
-pub(crate) fn person_mask(parsing: &image::GrayImage) -> Vec<bool> {
-    parsing.as_raw().iter().map(|&l| l > 0).collect()
+/// The person's pixels of a parsing map (every label but background, 0) that the body is measured
+/// against: pixels of a `loose` label only where the body is too.
+pub(crate) fn person_mask(parsing: &image::GrayImage, loose: &[u8], body: &[bool]) -> Vec<bool> {
+    parsing
+        .as_raw()
+        .iter()
+        .zip(body)
+        .map(|(&l, &b)| l > 0 && (b || !loose.contains(&l)))
+        .collect()
+}
+
+/// The labels of garments that hang clear of the body.
+pub(crate) fn loose_labels(capture: &Capture) -> Vec<u8> {
+    let s = capture.scheme;
+    let mut out = s.skirt();
+    out.extend(s.dress());
+    out.extend(s.label_of(crate::capture::BodyPart::Coat));
+    out
 }
 
 /// The posed body's pixels in `camera` under `view`, row-major, and where it sits.
@@ -177,20 +196,17 @@ pub(crate) fn frames(
         ((f64::from(w) * scale).round() as u32).max(1),
         ((f64::from(h) * scale).round() as u32).max(1),
     );
+    let loose = loose_labels(capture);
     frames
         .par_iter()
         .map(|&fi| {
             let (silhouette, placement) = body_silhouette(body, shaped, capture, camera, fi, view, scale)?;
             let parsing = &capture.frames[fi].parsing;
             let person = if scale < 1.0 {
-                person_mask(&image::imageops::resize(
-                    parsing,
-                    sw,
-                    sh,
-                    image::imageops::FilterType::Nearest,
-                ))
+                let small = image::imageops::resize(parsing, sw, sh, image::imageops::FilterType::Nearest);
+                person_mask(&small, &loose, &silhouette)
             } else {
-                person_mask(parsing)
+                person_mask(parsing, &loose, &silhouette)
             };
             let mut a = compare(fi, &silhouette, &person, sw as usize);
             if scale < 1.0 {

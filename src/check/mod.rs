@@ -25,10 +25,11 @@ pub use sheet::{SheetOptions, contact_sheet, png_bytes, sheet_frames};
 use agreement::View;
 use fields::Fields;
 
-/// A frame disagrees when its body-to-person IoU is under this. The person's mask holds the garments
-/// over the body, so a correct fit is not 1: correct synthetic captures measure 0.70-0.86 per frame
-/// (tests/check_agreement.rs); the mistakes the diagnosis names measure under 0.3.
-pub const MIN_FRAME_IOU: f64 = 0.5;
+/// A frame disagrees when its body-to-person IoU is under this. The person's mask holds clothes and hair
+/// over the body, so a correct fit is not 1: correct synthetic captures (8 frames of 128 px, three outfits,
+/// tests/check_agreement.rs) measure 0.70-0.86 per frame, the dress the lowest; the mistakes the diagnosis
+/// names measure 0.32-0.52 (poses of another video) and 0.41-0.42 (upside down). 0.6 sits between.
+pub const MIN_FRAME_IOU: f64 = 0.6;
 /// A capture is refused when more than this share of its frames disagree.
 pub const MAX_DISAGREEING_SHARE: f64 = 0.5;
 /// Frames the diagnosis re-renders under each alternative reading (evenly spaced).
