@@ -48,7 +48,9 @@ fn main() {
     let options = CheckOptions::default();
     let mut mean_iou = 0.0;
     let ms = timing::median_ms(1, 5, || {
-        let report = pool.install(|| measure(&capture, &body, &options)).expect("the check runs");
+        let report = pool
+            .install(|| measure(&capture, &body, &options))
+            .expect("the check runs");
         assert!(!report.refused(), "{}", report.describe());
         mean_iou = report.body_agreement.map_or(0.0, |a| a.mean_iou);
     });

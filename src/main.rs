@@ -240,13 +240,19 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
 type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
 /// `recmv check`: the summary and the check's report, printed; an error when the service would refuse.
-fn check_capture(path: &std::path::Path, out: Option<&std::path::Path>, json: bool, body: &BodyModel) -> CliResult {
+fn check_capture(
+    path: &std::path::Path,
+    out: Option<&std::path::Path>,
+    json: bool,
+    body: &BodyModel,
+) -> CliResult {
     let cap = capture::load(path, &Limits::default())?;
     let summary = capture::summarize(&cap);
     let report = check::measure(&cap, body, &check::CheckOptions::default())?;
     if let Some(out) = out {
         let sheet = check::contact_sheet(&cap, body, &check::SheetOptions::default())?;
-        std::fs::write(out, check::png_bytes(&sheet)?).map_err(|e| format!("writing {}: {e}", out.display()))?;
+        std::fs::write(out, check::png_bytes(&sheet)?)
+            .map_err(|e| format!("writing {}: {e}", out.display()))?;
     }
     if json {
         let value = serde_json::json!({ "summary": summary, "check": report, "refused": report.refused() });
@@ -294,7 +300,15 @@ fn check_text(s: &capture::CaptureSummary, report: &check::CheckReport) -> Strin
             l.frames
         );
     }
-    let _ = writeln!(t, "garments named: {}", if s.garments.is_empty() { "none".into() } else { names(s.garments.as_slice()) });
+    let _ = writeln!(
+        t,
+        "garments named: {}",
+        if s.garments.is_empty() {
+            "none".into()
+        } else {
+            names(s.garments.as_slice())
+        }
+    );
     let _ = writeln!(t, "suggested garments:");
     for g in &s.suggested_garments {
         let _ = writeln!(t, "  {} ({})", g.garment, g.evidence);
@@ -315,7 +329,11 @@ fn check_text(s: &capture::CaptureSummary, report: &check::CheckReport) -> Strin
             let _ = writeln!(t, "  frame    IoU  offset px");
             for f in &a.frames {
                 let offset = f.offset_px.map_or("-".to_string(), |o| format!("{o:.1}"));
-                let flag = if f.iou < a.min_frame_iou { "  disagrees" } else { "" };
+                let flag = if f.iou < a.min_frame_iou {
+                    "  disagrees"
+                } else {
+                    ""
+                };
                 let _ = writeln!(t, "  {:>5}  {:.3}  {offset:>9}{flag}", f.frame, f.iou);
             }
             if let Some(d) = &a.diagnosis {

@@ -77,7 +77,12 @@ fn correct_captures_pass_with_high_iou() {
 
 #[test]
 fn opengl_extrinsics_are_a_flipped_camera_convention() {
-    let mut capture = synth(&[GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate, 1, 0);
+    let mut capture = synth(
+        &[GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Rotate,
+        1,
+        0,
+    );
     // The synthetic world is the camera frame; an OpenGL camera looking at the same body is diag(1, -1, -1).
     capture.camera.rotation = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]];
     let report = refused(&capture);
@@ -97,13 +102,23 @@ fn opengl_extrinsics_are_a_flipped_camera_convention() {
     assert_eq!(f[0], "capture.json: camera.world_to_camera");
     assert!(report.problems[0].message.contains("flipped camera convention"));
     // Then every frame's body is named behind the camera.
-    assert_eq!(f[1..], (0..8).map(|i| format!("capture.json: frames[{i}].trans")).collect::<Vec<_>>());
+    assert_eq!(
+        f[1..],
+        (0..8)
+            .map(|i| format!("capture.json: frames[{i}].trans"))
+            .collect::<Vec<_>>()
+    );
     assert!(report.problems[1].message.contains("behind the camera"));
 }
 
 #[test]
 fn a_y_up_root_orientation_is_diagnosed_upside_down() {
-    let mut capture = synth(&[GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Walk, 2, 0);
+    let mut capture = synth(
+        &[GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Walk,
+        2,
+        0,
+    );
     // A half turn about the camera's x axis composed onto each root orientation: the body stands on its head.
     let half_turn = UnitQuaternion::from_scaled_axis(Vector3::new(std::f32::consts::PI, 0.0, 0.0));
     for f in &mut capture.frames {
@@ -115,7 +130,10 @@ fn a_y_up_root_orientation_is_diagnosed_upside_down() {
     let a = report.body_agreement.as_ref().unwrap();
     eprintln!(
         "upside down: IoU {:?}, diagnosis {:?}",
-        a.frames.iter().map(|f| (f.iou * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        a.frames
+            .iter()
+            .map(|f| (f.iou * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>(),
         a.diagnosis
     );
     match &a.diagnosis {
@@ -130,7 +148,12 @@ fn a_y_up_root_orientation_is_diagnosed_upside_down() {
 
 #[test]
 fn poses_of_another_video_are_named() {
-    let mut capture = synth(&[GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate, 1, 0);
+    let mut capture = synth(
+        &[GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Rotate,
+        1,
+        0,
+    );
     let other = synth(&[GarmentType::Dress], Motion::Dance, 9, 0);
     for (f, o) in capture.frames.iter_mut().zip(&other.frames) {
         f.pose = o.pose;
@@ -141,18 +164,34 @@ fn poses_of_another_video_are_named() {
     let a = report.body_agreement.as_ref().unwrap();
     eprintln!(
         "another video: IoU {:?}, diagnosis {:?}",
-        a.frames.iter().map(|f| (f.iou * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        a.frames
+            .iter()
+            .map(|f| (f.iou * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>(),
         a.diagnosis
     );
-    assert!(matches!(a.diagnosis, Some(Diagnosis::OtherPoses { .. })), "{:?}", a.diagnosis);
+    assert!(
+        matches!(a.diagnosis, Some(Diagnosis::OtherPoses { .. })),
+        "{:?}",
+        a.diagnosis
+    );
     assert!(a.disagreeing_frames.len() > 4);
     assert_eq!(fields(&report)[0], "capture.json: frames[*].pose");
-    assert!(report.problems[0].message.contains("another person or another video"));
+    assert!(
+        report.problems[0]
+            .message
+            .contains("another person or another video")
+    );
 }
 
 #[test]
 fn absurd_numbers_are_refused_by_field() {
-    let good = synth(&[GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate, 1, 0);
+    let good = synth(
+        &[GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Rotate,
+        1,
+        0,
+    );
     let mut c = good.clone();
     c.body.betas[3] = 1e9;
     let r = refused(&c);
@@ -176,8 +215,16 @@ fn absurd_numbers_are_refused_by_field() {
         fields(&r),
         vec!["capture.json: frames[2].trans", "capture.json: frames[5].trans"]
     );
-    assert!(r.problems[0].message.contains("behind the camera"), "{}", r.problems[0]);
-    assert!(r.problems[1].message.contains("entirely outside"), "{}", r.problems[1]);
+    assert!(
+        r.problems[0].message.contains("behind the camera"),
+        "{}",
+        r.problems[0]
+    );
+    assert!(
+        r.problems[1].message.contains("entirely outside"),
+        "{}",
+        r.problems[1]
+    );
     let a = r.body_agreement.unwrap();
     assert_eq!(a.disagreeing_frames, vec![2, 5]);
     assert_eq!(a.diagnosis, None);
@@ -185,7 +232,12 @@ fn absurd_numbers_are_refused_by_field() {
 
 #[test]
 fn contact_sheet_shows_labels_and_the_outline() {
-    let capture = synth(&[GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate, 1, 0);
+    let capture = synth(
+        &[GarmentType::LongSleeveUpper, GarmentType::LongPants],
+        Motion::Rotate,
+        1,
+        0,
+    );
     let body = BodyModel::embedded().unwrap();
     let options = SheetOptions {
         frames: 4,

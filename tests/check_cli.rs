@@ -35,7 +35,13 @@ fn check_prints_the_summary_and_refuses_what_the_service_would() {
     let sheet = dir.path().join("sheet.png");
     let (ok, stdout, stderr) = recmv_check(&[good.to_str().unwrap(), "--out", sheet.to_str().unwrap()]);
     assert!(ok, "{stdout}\n{stderr}");
-    for want in ["4 frames of 96x96", "upper-clothes", "suggested garments:", "body agreement: mean IoU", "problems: none"] {
+    for want in [
+        "4 frames of 96x96",
+        "upper-clothes",
+        "suggested garments:",
+        "body agreement: mean IoU",
+        "problems: none",
+    ] {
         assert!(stdout.contains(want), "missing {want:?} in:\n{stdout}");
     }
     // One line per frame in the agreement table.
@@ -55,8 +61,14 @@ fn check_prints_the_summary_and_refuses_what_the_service_would() {
     recmv::capture::write_bundle(&bad, &bad_dir).unwrap();
     let (ok, stdout, stderr) = recmv_check(&[bad_dir.to_str().unwrap()]);
     assert!(!ok, "{stdout}");
-    assert!(stdout.contains("capture.json: frames[2].pose[3]: joint 1"), "{stdout}");
-    assert!(stderr.contains("the service would refuse this capture (1 problem)"), "{stderr}");
+    assert!(
+        stdout.contains("capture.json: frames[2].pose[3]: joint 1"),
+        "{stdout}"
+    );
+    assert!(
+        stderr.contains("the service would refuse this capture (1 problem)"),
+        "{stderr}"
+    );
 
     let (ok, stdout, _) = recmv_check(&[bad_dir.to_str().unwrap(), "--json"]);
     assert!(!ok);

@@ -45,10 +45,19 @@ async fn fitting_uploads_are_measured_and_previewed_wrong_ones_refused() {
         .unwrap();
     assert_eq!(r.status(), 200);
     assert_eq!(r.headers()["content-type"], "image/png");
-    let png = image::load_from_memory(&r.bytes().await.unwrap()).unwrap().to_rgb8();
+    let png = image::load_from_memory(&r.bytes().await.unwrap())
+        .unwrap()
+        .to_rgb8();
     assert_eq!(png.dimensions(), (4 + 3 * 68, 4 + 52));
-    assert!(png.pixels().any(|p| p.0 == [255, 255, 255]), "the outline is drawn");
-    let r = c.get(s.url("/v1/captures/nocap/preview.png")).send().await.unwrap();
+    assert!(
+        png.pixels().any(|p| p.0 == [255, 255, 255]),
+        "the outline is drawn"
+    );
+    let r = c
+        .get(s.url("/v1/captures/nocap/preview.png"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 404);
 
     // OpenGL extrinsics: every body behind the camera; the diagnosis names the convention.
@@ -60,24 +69,46 @@ async fn fitting_uploads_are_measured_and_previewed_wrong_ones_refused() {
     assert_eq!(p["problems"][0]["file"], "capture.json");
     assert_eq!(p["problems"][0]["field"], "camera.world_to_camera");
     assert_eq!(p["diagnosis"]["kind"], "flipped_camera_convention");
-    assert!(p["detail"].as_str().unwrap().contains("flipped camera convention"), "{p}");
-    assert_eq!(p["body_agreement"]["disagreeing_frames"], serde_json::json!([0, 1, 2]));
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("flipped camera convention"),
+        "{p}"
+    );
+    assert_eq!(
+        p["body_agreement"]["disagreeing_frames"],
+        serde_json::json!([0, 1, 2])
+    );
 
     // Absurd numbers, each named.
     let mut betas = capture(3);
     betas.body.betas[3] = 1e9;
     let (status, p) = post_zip(&c, &s, zip_of(&bundle_files(&betas))).await;
-    assert_eq!((status, p["problems"][0]["field"].as_str()), (422, Some("body.betas[3]")), "{p}");
+    assert_eq!(
+        (status, p["problems"][0]["field"].as_str()),
+        (422, Some("body.betas[3]")),
+        "{p}"
+    );
     let mut focal = capture(3);
     focal.camera.fx = 1e300;
     let (status, p) = post_zip(&c, &s, zip_of(&bundle_files(&focal))).await;
-    assert_eq!((status, p["problems"][0]["field"].as_str()), (422, Some("camera.fx")), "{p}");
+    assert_eq!(
+        (status, p["problems"][0]["field"].as_str()),
+        (422, Some("camera.fx")),
+        "{p}"
+    );
     let mut behind = capture(3);
     behind.frames[1].trans = [0.0, 0.0, -3.0];
     let (status, p) = post_zip(&c, &s, zip_of(&bundle_files(&behind))).await;
     assert_eq!(status, 422, "{p}");
     assert_eq!(p["problems"][0]["field"], "frames[1].trans");
-    assert!(p["problems"][0]["message"].as_str().unwrap().contains("behind the camera"));
+    assert!(
+        p["problems"][0]["message"]
+            .as_str()
+            .unwrap()
+            .contains("behind the camera")
+    );
 
     // Only the fitting capture was stored, and the server still answers.
     assert_eq!(count_rows(&s.data, "capture").await, 1);

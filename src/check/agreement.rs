@@ -85,7 +85,9 @@ pub(crate) fn body_silhouette(
     let f = &capture.frames[frame];
     let posed = body.pose(shaped, &f.pose, f.trans);
     let pelvis = camera_coords(camera, posed.joints[0].map(|x| x as f32));
-    let [w, h] = capture.image_size.map(|s| ((s as f64 * scale).round() as usize).max(1));
+    let [w, h] = capture
+        .image_size
+        .map(|s| ((s as f64 * scale).round() as usize).max(1));
     let (fx, fy, cx, cy) = (
         camera.fx * scale,
         camera.fy * scale,
@@ -102,11 +104,7 @@ pub(crate) fn body_silhouette(
             let c = match view {
                 View::AsGiven => c,
                 View::OpenGlCamera => [c[0], -c[1], -c[2]],
-                View::UpsideDown => [
-                    c[0],
-                    2.0 * pelvis[1] - c[1],
-                    2.0 * pelvis[2] - c[2],
-                ],
+                View::UpsideDown => [c[0], 2.0 * pelvis[1] - c[1], 2.0 * pelvis[2] - c[2]],
             };
             [
                 (cx + fx * c[0] / c[2]) as f32,

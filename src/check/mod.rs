@@ -179,7 +179,11 @@ pub fn check(capture: &Capture, body: &BodyModel, options: &CheckOptions) -> Res
 }
 
 /// `check` without the verdict: the report, refused or not (for the command line's summary).
-pub fn measure(capture: &Capture, body: &BodyModel, options: &CheckOptions) -> Result<CheckReport, CheckError> {
+pub fn measure(
+    capture: &Capture,
+    body: &BodyModel,
+    options: &CheckOptions,
+) -> Result<CheckReport, CheckError> {
     let names = Fields::of(capture.format);
     let problems = ranges::number_problems(capture);
     if !problems.is_empty() {
@@ -225,7 +229,8 @@ pub fn measure(capture: &Capture, body: &BodyModel, options: &CheckOptions) -> R
         .map(|a| a.frame)
         .collect();
     let mean_iou = frames.iter().map(|a| a.iou).sum::<f64>() / frames.len().max(1) as f64;
-    let most = !frames.is_empty() && disagreeing.len() as f64 > options.max_disagreeing_share * frames.len() as f64;
+    let most =
+        !frames.is_empty() && disagreeing.len() as f64 > options.max_disagreeing_share * frames.len() as f64;
     let diagnosis = if most {
         Some(diagnose(capture, body, &shaped, behind, mean_iou)?)
     } else {
@@ -293,7 +298,10 @@ fn diagnose(
 fn cap_listed(problems: Vec<Problem>) -> Vec<Problem> {
     let kind = |p: &Problem| -> (String, String) {
         let field = p.field.as_deref().unwrap_or("");
-        (p.file.clone(), field.chars().filter(|c| !c.is_ascii_digit()).collect())
+        (
+            p.file.clone(),
+            field.chars().filter(|c| !c.is_ascii_digit()).collect(),
+        )
     };
     let mut counts: Vec<((String, String), usize)> = Vec::new();
     let mut out = Vec::new();

@@ -37,7 +37,10 @@ pub fn number_problems(capture: &Capture) -> Vec<Problem> {
         if !b.is_finite() || b.abs() > MAX_ABS_BETA {
             out.push(names.beta(
                 i,
-                format!("{} is outside [-{MAX_ABS_BETA}, {MAX_ABS_BETA}]", num(f64::from(b))),
+                format!(
+                    "{} is outside [-{MAX_ABS_BETA}, {MAX_ABS_BETA}]",
+                    num(f64::from(b))
+                ),
             ));
         }
     }
@@ -93,7 +96,10 @@ fn camera_problems(capture: &Capture, names: &Fields) -> Vec<Problem> {
         ));
     }
     for (key, p, side) in [("cx", c.cx, w), ("cy", c.cy, h)] {
-        let (lo, hi) = (-PRINCIPAL_POINT_SLACK * side, (1.0 + PRINCIPAL_POINT_SLACK) * side);
+        let (lo, hi) = (
+            -PRINCIPAL_POINT_SLACK * side,
+            (1.0 + PRINCIPAL_POINT_SLACK) * side,
+        );
         if !(lo..=hi).contains(&p) {
             out.push(names.camera(
                 key,
@@ -182,7 +188,10 @@ mod tests {
     #[test]
     fn camera_ranges() {
         // 1e300 px: a field of view of ~0°; 5 px across 100: 168°.
-        for (fx, want) in [(1e300, vec!["capture.json: camera.fx"]), (5.0, vec!["capture.json: camera.fx"])] {
+        for (fx, want) in [
+            (1e300, vec!["capture.json: camera.fx"]),
+            (5.0, vec!["capture.json: camera.fx"]),
+        ] {
             let mut c = capture(CaptureFormat::Bundle);
             c.camera.fx = fx;
             assert_eq!(fields(&number_problems(&c)), want, "fx {fx}");
@@ -196,7 +205,10 @@ mod tests {
         assert_eq!(fields(&number_problems(&c)), vec!["capture.json: camera.cx"]);
         // The edges of the allowed fields of view: 2·atan(50/f) = 160° and 1°.
         c.camera.cx = 50.0;
-        for f in [50.0 / 80f64.to_radians().tan() + 0.01, 50.0 / 0.5f64.to_radians().tan() - 1.0] {
+        for f in [
+            50.0 / 80f64.to_radians().tan() + 0.01,
+            50.0 / 0.5f64.to_radians().tan() - 1.0,
+        ] {
             c.camera.fx = f;
             c.camera.fy = f * 0.8;
             assert_eq!(number_problems(&c), vec![], "f {f}");

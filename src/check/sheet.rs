@@ -69,7 +69,11 @@ pub fn sheet_frames(n: usize, count: usize) -> Vec<usize> {
 
 /// Draws the sheet. The outline is left out of frames whose body cannot be posed (shape coefficients
 /// the body model refuses); everything else a loaded capture holds can be drawn.
-pub fn contact_sheet(capture: &Capture, body: &BodyModel, options: &SheetOptions) -> Result<RgbImage, CheckError> {
+pub fn contact_sheet(
+    capture: &Capture,
+    body: &BodyModel,
+    options: &SheetOptions,
+) -> Result<RgbImage, CheckError> {
     let [w, h] = capture.image_size;
     let scale = (f64::from(options.tile.max(1)) / f64::from(w.max(h).max(1))).min(1.0);
     let (tw, th) = (
@@ -110,11 +114,7 @@ pub fn contact_sheet(capture: &Capture, body: &BodyModel, options: &SheetOptions
     };
     let columns = options.columns.clamp(1, tiles.len().max(1)) as u32;
     let rows = (tiles.len() as u32).div_ceil(columns).max(1);
-    let mut sheet = RgbImage::from_pixel(
-        GAP + columns * (tw + GAP),
-        GAP + rows * (th + GAP),
-        GAP_COLOUR,
-    );
+    let mut sheet = RgbImage::from_pixel(GAP + columns * (tw + GAP), GAP + rows * (th + GAP), GAP_COLOUR);
     for (i, tile) in tiles.iter().enumerate() {
         let (c, r) = (i as u32 % columns, i as u32 / columns);
         imageops::replace(

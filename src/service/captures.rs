@@ -135,12 +135,14 @@ pub async fn create(
     let body = app.body.clone();
     let (summary, upload) = tokio::task::spawn_blocking(move || {
         let summary = pool.install(|| -> ApiResult<serde_json::Value> {
-            let capture = capture::load(upload.path(), &limits).map_err(|e| ApiError::Capture(as_upload(e)))?;
+            let capture =
+                capture::load(upload.path(), &limits).map_err(|e| ApiError::Capture(as_upload(e)))?;
             let summary = capture::summarize(&capture);
             let report = check::check(&capture, &body, &CheckOptions::default())?;
-            let mut summary = serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
-            summary["body_agreement"] =
-                serde_json::to_value(&report.body_agreement).map_err(|e| ApiError::Internal(e.to_string()))?;
+            let mut summary =
+                serde_json::to_value(&summary).map_err(|e| ApiError::Internal(e.to_string()))?;
+            summary["body_agreement"] = serde_json::to_value(&report.body_agreement)
+                .map_err(|e| ApiError::Internal(e.to_string()))?;
             Ok(summary)
         });
         (summary, upload)

@@ -108,7 +108,14 @@ pub fn capture(frames: usize) -> Capture {
             let trans = [0.0, 0.0, 3.0];
             let posed = body.pose(&shaped, &pose, trans);
             let screen: Vec<[f32; 3]> = posed.vertices.iter().map(|&p| camera.screen(p)).collect();
-            let raster = rasterize(&screen, &body.faces, w as usize, h as usize, &RasterOptions::default()).unwrap();
+            let raster = rasterize(
+                &screen,
+                &body.faces,
+                w as usize,
+                h as usize,
+                &RasterOptions::default(),
+            )
+            .unwrap();
             let pelvis_row = camera.project(posed.joints[0].map(|x| x as f32)).unwrap()[1];
             let parsing = GrayImage::from_fn(w, h, |x, y| {
                 Luma([match raster.is_covered(x as i64, y as i64) {
