@@ -251,8 +251,7 @@ fn check_capture(
     let report = check::measure(&cap, body, &check::CheckOptions::default())?;
     if let Some(out) = out {
         let sheet = check::contact_sheet(&cap, body, &check::SheetOptions::default())?;
-        std::fs::write(out, check::png_bytes(&sheet)?)
-            .map_err(|e| format!("writing {}: {e}", out.display()))?;
+        check::save_png(&sheet, out)?;
     }
     if json {
         let value = serde_json::json!({ "summary": summary, "check": report, "refused": report.refused() });

@@ -20,7 +20,7 @@ pub use ranges::{
     MAX_ABS_BETA, MAX_AXIS_ANGLE, MAX_FOCAL_ASPECT, MAX_FOV_DEG, MIN_FOV_DEG, PRINCIPAL_POINT_SLACK,
     number_problems,
 };
-pub use sheet::{SheetOptions, contact_sheet, png_bytes, sheet_frames};
+pub use sheet::{SheetOptions, contact_sheet, png_bytes, save_png, sheet_frames};
 
 use agreement::View;
 use fields::Fields;
@@ -161,7 +161,7 @@ pub enum CheckError {
     Body(#[from] BodyError),
     #[error(transparent)]
     Render(#[from] RenderError),
-    #[error("encoding the contact sheet: {0}")]
+    #[error("the contact sheet: {0}")]
     Png(#[from] image::ImageError),
 }
 

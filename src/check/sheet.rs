@@ -149,6 +149,11 @@ fn draw_outline(tile: &mut RgbImage, silhouette: &[bool]) {
     }
 }
 
+/// Writes the sheet to `path` as PNG (the command line's `--out`).
+pub fn save_png(sheet: &RgbImage, path: &std::path::Path) -> Result<(), CheckError> {
+    Ok(sheet.save_with_format(path, image::ImageFormat::Png)?)
+}
+
 /// The sheet as PNG bytes.
 pub fn png_bytes(sheet: &RgbImage) -> Result<Vec<u8>, CheckError> {
     let mut out = std::io::Cursor::new(Vec::new());
