@@ -76,7 +76,7 @@ fn camera_problems(capture: &Capture, names: &Fields) -> Vec<Problem> {
     let mut out = Vec::new();
     for (key, f, side) in [("fx", c.fx, w), ("fy", c.fy, h)] {
         let fov = 2.0 * (side / (2.0 * f)).atan().to_degrees();
-        if !(f.is_finite() && f > 0.0) || !(MIN_FOV_DEG..=MAX_FOV_DEG).contains(&fov) {
+        if !(f.is_finite() && f > 0.0 && (MIN_FOV_DEG..=MAX_FOV_DEG).contains(&fov)) {
             out.push(names.camera(
                 key,
                 format!(
