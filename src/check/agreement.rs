@@ -175,8 +175,10 @@ pub(crate) fn compare(frame: usize, body: &[bool], person: &[bool], width: usize
 }
 
 /// Longest side the agreement is measured at: larger frames are compared at a reduced scale, so memory
-/// stays bounded (a 16k-pixel-wide frame would need gigabytes of z-buffer) and the IoU hardly moves.
-pub(crate) const MAX_MEASURED_SIDE: u32 = 1024;
+/// stays bounded (a 16k-pixel-wide frame would need gigabytes of z-buffer) and the check stays fast (300
+/// frames of 512 px: 1010 ms measured at 512, 891 ms at 256, on 2 threads). The IoU threshold was set on
+/// 128 px frames, so 256 keeps edges finer than the ones it was measured on.
+pub(crate) const MAX_MEASURED_SIDE: u32 = 256;
 
 /// Every frame's agreement and placement under `view`, in frame order, on the caller's rayon pool.
 /// Offsets are in the capture's pixels whatever the scale measured at.
