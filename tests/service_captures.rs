@@ -3,6 +3,9 @@
 //! tenant's capture shares them, and an unused capture expires under the retention setting.
 
 mod service_common;
+// The capture check over HTTP, in this binary to save CI a link.
+#[path = "service_captures/check.rs"]
+mod check;
 
 use std::time::Duration;
 
@@ -166,5 +169,12 @@ async fn an_unused_capture_expires_with_the_retention_setting() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     assert!(gone, "the capture did not expire");
+    // The sweeper removes the row first and the bytes after it: under load the file may lag the 404.
+    for _ in 0..50 {
+        if !file.exists() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     assert!(!file.exists(), "the expired capture's file stayed");
 }

@@ -2,9 +2,7 @@
 //! contact sheet at preview.png; implausible or disagreeing uploads get a 422 naming the field and the
 //! likely cause, store nothing, and leave the server serving.
 
-mod service_common;
-
-use service_common::*;
+use super::service_common::*;
 
 async fn post_zip(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> (u16, serde_json::Value) {
     let r = c
