@@ -4,18 +4,6 @@
 
 use super::service_common::*;
 
-async fn post_zip(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> (u16, serde_json::Value) {
-    let r = c
-        .post(s.url("/v1/captures"))
-        .header("content-type", "application/zip")
-        .body(zip)
-        .send()
-        .await
-        .unwrap();
-    let status = r.status().as_u16();
-    (status, r.json().await.unwrap())
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fitting_uploads_are_measured_and_previewed_wrong_ones_refused() {
     let dir = tempfile::tempdir().unwrap();

@@ -202,8 +202,8 @@ pub fn client() -> reqwest::Client {
     reqwest::Client::builder().build().unwrap()
 }
 
-/// Uploads a zip and answers the capture id.
-pub async fn upload(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> String {
+/// Posts a zip as a capture upload and answers the status and the JSON body (capture or problem).
+pub async fn post_zip(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> (u16, serde_json::Value) {
     let r = c
         .post(s.url("/v1/captures"))
         .header("content-type", "application/zip")
@@ -211,8 +211,14 @@ pub async fn upload(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> String {
         .send()
         .await
         .unwrap();
-    assert!(r.status().is_success(), "upload: {}", r.status());
-    let v: serde_json::Value = r.json().await.unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap())
+}
+
+/// Uploads a zip and answers the capture id.
+pub async fn upload(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> String {
+    let (status, v) = post_zip(c, s, zip).await;
+    assert!((200..300).contains(&status), "upload: {status} {v}");
     v["id"].as_str().unwrap().to_string()
 }
 
