@@ -27,7 +27,7 @@ use fields::Fields;
 
 /// A frame disagrees when its body-to-person IoU is under this. The person's mask holds clothes and hair
 /// over the body, so a correct fit is not 1: correct synthetic captures (8 frames of 128 px, three outfits,
-/// tests/check_agreement.rs) measure 0.70-0.86 per frame, the dress the lowest; the mistakes the diagnosis
+/// tests/check/agreement.rs) measure 0.70-0.86 per frame, the dress the lowest; the mistakes the diagnosis
 /// names measure 0.32-0.52 (poses of another video) and 0.41-0.42 (upside down). 0.6 sits between.
 pub const MIN_FRAME_IOU: f64 = 0.6;
 /// A capture is refused when more than this share of its frames disagree.
