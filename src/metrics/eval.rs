@@ -22,7 +22,7 @@ use zip::ZipArchive;
 use super::chamfer::{ChamferOptions, PreparedSurface, chamfer_prepared};
 use super::mask::{iou, visible_silhouettes};
 use super::sample::derive_seed;
-use super::temporal::{accel_per_triple, ccv_per_pair, compare_ccv, mean};
+use super::temporal::{accel_per_triple, ccv_per_pair_on_surface, compare_ccv, mean};
 use super::{Chamfer, MetricsError};
 use crate::export::{frame_entry_name, read_obj};
 use crate::geometry::Mesh;
@@ -581,7 +581,10 @@ pub fn eval(
         let series = |f: fn(&Chamfer) -> f64| per_frame.iter().map(f).collect::<Vec<f64>>();
         let cd_cm_per_frame = series(|c| c.cd_cm);
         let cd_cm_canonical = canonical_cd(result, truth, name, options.samples, options.seed ^ g as u64)?;
-        let ccv = compare_ccv(&ccv_per_pair(&res.frames)?, &ccv_per_pair(&gt.frames)?)?;
+        let ccv = compare_ccv(
+            &ccv_per_pair_on_surface(&res.frames, &res.faces)?,
+            &ccv_per_pair_on_surface(&gt.frames, &gt.faces)?,
+        )?;
         let iou_per_frame = ious.as_ref().map(|all| all[g].clone());
         let iou_mean = iou_per_frame
             .as_ref()

@@ -16,7 +16,8 @@
 //!   each of the three is averaged over the evaluated frames ([`chamfer`], [`eval::eval`]).
 //! - **CCV** of a fixed-topology sequence `x_v^t` (`V` vertices, `N` frames): for each adjacent pair
 //!   `CCV_t = sqrt(1/V Σ_v |x_v^{t+1} - x_v^t|²)`, `t = 0..N-2`; the sequence's CCV is `mean_t CCV_t`
-//!   ([`ccv_per_pair`]). Against the truth ([`compare_ccv`]): `diff = mean_t |CCV_t(R) - CCV_t(G)|` and
+//!   ([`ccv_per_pair`]); between different meshes, as the RMS over the surface, each vertex weighing a third
+//!   of its faces' area ([`ccv_per_pair_on_surface`], what eval reports). Against the truth ([`compare_ccv`]): `diff = mean_t |CCV_t(R) - CCV_t(G)|` and
 //!   `signed_diff = mean_t CCV_t(R) - mean_t CCV_t(G)` (positive: the result moves more than the truth).
 //! - **accel** (REC-MV's `tools/compute_CSI.py`): for each consecutive triple `(a, b, c) = (t, t+1, t+2)`,
 //!   `accel_t = 1/V Σ_v |(b_v - a_v) - (c_v - b_v)|`; the sequence's accel is `mean_t accel_t`
@@ -40,7 +41,9 @@ pub use chamfer::{
 pub use eval::{EvalOptions, EvalReport, GarmentReport, MaskSource, eval};
 pub use mask::{iou, visible_silhouettes};
 pub use sample::{SplitMix64, sample_surface, sample_surface_faces};
-pub use temporal::{CcvComparison, accel_per_triple, ccv_per_pair, compare_ccv, mean};
+pub use temporal::{
+    CcvComparison, accel_per_triple, ccv_per_pair, ccv_per_pair_on_surface, compare_ccv, mean,
+};
 
 /// Centimetres per metre: meshes are in metres, reports in centimetres.
 pub const CM_PER_M: f64 = 100.0;

@@ -1,5 +1,10 @@
 //! Temporal consistency of fixed-topology sequences: CCV (RMS vertex motion between adjacent frames) and
 //! REC-MV's accel (mean second difference over consecutive triples), in centimetres.
+//!
+//! A result and the truth have different meshes, so their CCVs are compared as RMS over the surface
+//! ([`ccv_per_pair_on_surface`]): a dress's truth moved by 6.98 cm per frame over its vertices and by
+//! 7.51 over its area, since its vertices crowd where it moves least; over its area, a reconstruction of
+//! the same shape and motion moved by 7.55.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -47,6 +52,63 @@ pub fn ccv_per_pair<V: AsRef<[[f32; 3]]> + Sync>(frames: &[V]) -> Result<Vec<f64
             CM_PER_M * (sum / n as f64).sqrt()
         })
         .collect())
+}
+
+/// `CCV_t` in cm for every adjacent pair as the RMS over the surface of frame `t`: each vertex weighs a
+/// third of the area of its faces. The same surface and motion give the same value however it is meshed.
+pub fn ccv_per_pair_on_surface<V: AsRef<[[f32; 3]]> + Sync>(
+    frames: &[V],
+    faces: &[[u32; 3]],
+) -> Result<Vec<f64>, MetricsError> {
+    let n = vertex_count(frames)?;
+    frames
+        .par_windows(2)
+        .map(|w| {
+            let (a, b) = (w[0].as_ref(), w[1].as_ref());
+            let areas = vertex_areas(a, faces)?;
+            let total: f64 = areas.iter().sum();
+            if total <= 0.0 || n == 0 {
+                return Err(MetricsError::EmptySurface);
+            }
+            let sum: f64 = a
+                .iter()
+                .zip(b)
+                .zip(&areas)
+                .map(|((&p, &q), w)| w * norm2(diff(p, q)))
+                .sum();
+            Ok(CM_PER_M * (sum / total).sqrt())
+        })
+        .collect()
+}
+
+/// A third of the area of each vertex's faces (f64).
+fn vertex_areas(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<Vec<f64>, MetricsError> {
+    let mut areas = vec![0.0; vertices.len()];
+    for (face, f) in faces.iter().enumerate() {
+        let mut corners = [[0.0f64; 3]; 3];
+        for (corner, &index) in corners.iter_mut().zip(f) {
+            let p = vertices.get(index as usize).ok_or(MetricsError::FaceIndex {
+                face,
+                index,
+                vertices: vertices.len(),
+            })?;
+            *corner = p.map(f64::from);
+        }
+        let (u, v) = (
+            [0, 1, 2].map(|k| corners[1][k] - corners[0][k]),
+            [0, 1, 2].map(|k| corners[2][k] - corners[0][k]),
+        );
+        let c = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        let third = norm2(c).sqrt() / 6.0;
+        for &index in f {
+            areas[index as usize] += third;
+        }
+    }
+    Ok(areas)
 }
 
 /// `accel_t` in cm for every consecutive triple `(t, t + 1, t + 2)`: the mean over vertices of
@@ -180,6 +242,56 @@ mod tests {
             Err(MetricsError::SeriesLength { result: 1, truth: 0 })
         ));
         assert_eq!(mean(&[]), None);
+    }
+
+    /// A w x h rectangle (corner at the origin, in z = 0) meshed with `cuts` columns of cells, their
+    /// widths growing to the right, so the vertices crowd near the axis; rotated about z by `angle` per frame.
+    fn rotating_rectangle(w: f32, h: f32, cuts: usize, angle: f32) -> (Vec<Vec<[f32; 3]>>, Vec<[u32; 3]>) {
+        let xs: Vec<f32> = (0..=cuts).map(|i| w * (i as f32 / cuts as f32).powi(3)).collect();
+        let ys: Vec<f32> = (0..=cuts).map(|j| h * j as f32 / cuts as f32).collect();
+        let base: Vec<[f32; 3]> = ys
+            .iter()
+            .flat_map(|&y| xs.iter().map(move |&x| [x, y, 0.0]))
+            .collect();
+        let row = cuts as u32 + 1;
+        let faces = (0..cuts as u32)
+            .flat_map(|j| {
+                (0..cuts as u32).flat_map(move |i| {
+                    let a = j * row + i;
+                    [[a, a + 1, a + row + 1], [a, a + row + 1, a + row]]
+                })
+            })
+            .collect();
+        let frames = (0..3)
+            .map(|k| {
+                let (s, c) = (angle * k as f32).sin_cos();
+                base.iter()
+                    .map(|p| [c * p[0] - s * p[1], s * p[0] + c * p[1], 0.0])
+                    .collect()
+            })
+            .collect();
+        (frames, faces)
+    }
+
+    #[test]
+    fn ccv_on_the_surface_is_the_area_rms_whatever_the_meshing() {
+        // Rotation by θ moves a point at radius r by 2 r sin(θ/2); over the rectangle's area the mean of
+        // r² is (w² + h²) / 3, so the RMS motion is 2 sin(θ/2) sqrt((w² + h²) / 3).
+        let (w, h, angle) = (0.6f32, 0.3f32, 0.05f32);
+        let exact = CM_PER_M * 2.0 * (angle as f64 / 2.0).sin() * (((w * w + h * h) / 3.0) as f64).sqrt();
+        let (frames, faces) = rotating_rectangle(w, h, 40, angle);
+        let on_surface = ccv_per_pair_on_surface(&frames, &faces).unwrap();
+        let per_vertex = ccv_per_pair(&frames).unwrap();
+        for c in &on_surface {
+            assert!((c - exact).abs() < 0.01 * exact, "{c} vs {exact}");
+        }
+        // The vertices crowd at small x, where the motion is small: their plain RMS is well below.
+        assert!(per_vertex[0] < 0.8 * exact, "{} vs {exact}", per_vertex[0]);
+        let bad = [[0u32, 1, 9999]];
+        assert!(matches!(
+            ccv_per_pair_on_surface(&frames, &bad),
+            Err(MetricsError::FaceIndex { index: 9999, .. })
+        ));
     }
 
     #[test]
