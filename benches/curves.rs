@@ -1,5 +1,6 @@
-//! Curve-stage benchmark: the pipeline on 60 synthetic frames at 512x512 in a 2-thread pool (standard
-//! preset), with the time of its curve stages: 2D curves, 3D fits, alignment and the mask check.
+//! Pipeline benchmark: the standard preset on 60 synthetic frames at 512x512 in a 2-thread pool, with the
+//! time of its curve stages (2D curves, 3D fits, alignment, the mask check), of its surface stages
+//! (implicit surfaces, registration) and of the whole run, whose target is at most 10 minutes.
 
 use recmv::body::BodyModel;
 use recmv::garment::GarmentType;
@@ -14,8 +15,14 @@ fn main() {
     pool.install(|| {
         let body = BodyModel::embedded().expect("the embedded body");
         for (garments, motion) in [
-            (vec![GarmentType::LongSleeveUpper, GarmentType::LongPants], Motion::Rotate),
-            (vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt], Motion::Walk),
+            (
+                vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
+                Motion::Rotate,
+            ),
+            (
+                vec![GarmentType::ShortSleeveUpper, GarmentType::Skirt],
+                Motion::Walk,
+            ),
             (vec![GarmentType::Dress], Motion::Walk),
         ] {
             let opts = SynthOptions {
@@ -52,9 +59,11 @@ fn main() {
                     .sum::<f64>()
             };
             let (extract, fit) = (seconds("curves2d"), seconds("curves"));
+            let (surface, register) = (seconds("surface"), seconds("register"));
             println!(
                 "{} {motion:?}: 60 frames 512x512, {} keyframes, 2 threads: 2D curves {extract:.3} s, \
-                 fit + align + mask check {fit:.2} s, curve stages total {:.2} s ({} curves; whole run {:.2} s)",
+                 fit + align + mask check {fit:.2} s, curve stages total {:.2} s ({} curves); implicit \
+                 surfaces {surface:.1} s, registration {register:.1} s; whole run {:.1} s (target <= 600 s)",
                 garments.iter().map(|g| g.as_str()).collect::<Vec<_>>().join("+"),
                 Preset::Standard.curve_keyframes(),
                 extract + fit,

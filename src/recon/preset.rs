@@ -50,25 +50,20 @@ impl Preset {
     }
     /// The implicit-surface and registration stages' sizes; `None` runs the curve stages alone.
     ///
-    /// No preset runs them yet. At `surface_sizes(Standard)` on four synthetic captures (20 frames, 256 px,
-    /// noise 0; CD in cm, surfaces vs curves) they won on three garments and lost on three: top 0.838 vs
-    /// 0.963 and pants 0.788 vs 0.796 (rotate, seed 3), skirt 1.528 vs 1.556 but its top 1.147 vs 1.091
-    /// (walk, seed 11), dress 1.459 vs 0.988 (rotate, seed 5); and a run took 95-192 s where the curve
-    /// stages take 5-10 s. The pipeline keeps the curve stages until the surface stages win everywhere.
+    /// `recmv demo` (60 frames at 512x512, top and pants, 2 threads) took 92 s under standard and 521 s
+    /// under high (the high run shared the machine with a build); its CD went from 1.100 (top) and 0.472
+    /// (pants) cm under preview to 0.524 and 0.380 under standard and 0.326 and 0.439 under high.
     pub fn surface(self) -> Option<SurfaceOptions> {
-        None
-    }
-
-    /// The sizes the surface stages are meant to run at under this preset, once enabled.
-    pub fn surface_sizes(self) -> SurfaceOptions {
-        let (igr_steps, iterations, cells, final_cells, vertices) = match self {
-            Preset::Preview => (150, 30, 48, 64, 6_000),
-            Preset::Standard => (300, 60, 64, 96, 12_000),
-            Preset::High => (600, 150, 96, 128, 24_000),
+        let (igr_steps, batch, iterations, cells, final_cells, vertices) = match self {
+            Preset::Preview => return None,
+            Preset::Standard => (150, 1024, 60, 64, 96, 12_000),
+            Preset::High => (300, 2048, 150, 96, 128, 24_000),
         };
-        SurfaceOptions {
+        Some(SurfaceOptions {
             igr: IgrOptions {
                 steps: igr_steps,
+                surface_batch: batch,
+                space_batch: batch / 2,
                 ..IgrOptions::default()
             },
             consistency: ConsistencyOptions {
@@ -79,7 +74,7 @@ impl Preset {
             final_cells,
             registered_vertices: vertices,
             ..SurfaceOptions::default()
-        }
+        })
     }
 
     /// Evaluate mask IoU on every k-th frame.
@@ -107,15 +102,19 @@ impl std::str::FromStr for Preset {
 }
 
 /// Each stage's share of a run's wall time, per preset, measured with `recmv demo --preset P` (60 frames at
-/// 512x512, 2 threads, the release build), as the mean of the rotate and walk motions' report.json stage
-/// timings. Curve fitting dominates; a stage not listed weighs as little as the least listed one.
-const STAGE_SHARES: [(&str, [f64; 3]); 5] = [
+/// 512x512, 2 threads, the release build) from report.json's stage timings: preview as the mean of the
+/// rotate and walk motions before the surface stages existed, standard as the mean of rotate and walk with
+/// them, high on rotate. Preview does not run the surface stages; a stage not listed weighs as little as the
+/// least listed one.
+const STAGE_SHARES: [(&str, [f64; 3]); 7] = [
     // (stage, [preview, standard, high])
-    ("templates", [0.098, 0.086, 0.092]),
-    ("curves2d", [0.031, 0.049, 0.051]),
-    ("curves", [0.848, 0.827, 0.814]),
-    ("pose", [0.012, 0.010, 0.005]),
-    ("report", [0.011, 0.028, 0.040]),
+    ("templates", [0.098, 0.0027, 0.0020]),
+    ("curves2d", [0.031, 0.0013, 0.0009]),
+    ("curves", [0.848, 0.029, 0.016]),
+    ("surface", [0.011, 0.757, 0.870]),
+    ("register", [0.011, 0.207, 0.109]),
+    ("pose", [0.012, 0.0010, 0.0004]),
+    ("report", [0.011, 0.0020, 0.0016]),
 ];
 
 /// The expected share of `stage` under `preset`.

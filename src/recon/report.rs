@@ -79,6 +79,8 @@ impl Report {
         Report {
             method: if curves.is_empty() {
                 "template baseline (skinned templates)".into()
+            } else if options.surface().is_some() {
+                "implicit garment surfaces (REC-MV curves, mask-guided SDFs, registered templates)".into()
             } else {
                 "curve-aware template alignment (REC-MV curves, Laplacian handles)".into()
             },

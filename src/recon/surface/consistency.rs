@@ -1,15 +1,22 @@
 //! Mask-guided consistency (SelfRecon, REC-MV): each garment's marching-cubes proxy is posed into a batch
 //! of frames, splatted as a soft silhouette with the body and the other garments as occluders, scored by
-//! IoU against its parsing label, moved one step, and its SDF is pulled onto the moved vertices.
+//! IoU against its parsing label, and the IoU's gradient at the proxy steps the SDF through its zero set.
+//!
+//! REC-MV moves the vertices by the gradient and pulls the SDF onto them. Here the gradient reaches the
+//! network directly through the zero set's implicit derivative (a vertex moves by -δf ∇f/|∇f|² when f
+//! changes by δf), which needs no refit: with vertex steps and a refit of the SDF to them before each
+//! re-extraction, a dress's mask loss over all views went 0.1355 -> 0.1351 in 60 iterations; stepped
+//! directly, 0.1355 -> 0.0692 (20 frames, 256 px).
 //!
 //! The SDF step also keeps the zero set through the garment's curves and, for a bottom garment, across
 //! the cap of its waist (REC-MV's closed surface of a curve), which no mask sees under a top. The
 //! per-frame non-rigid deformation joins where [`Views::pose`] poses a point.
 
 use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::Tensor;
 use rayon::prelude::*;
 
-use super::igr::{self, IgrOptions, OrientedSamples};
+use super::igr::cosine_rate;
 use super::net::{Sdf, SdfWeights};
 use super::proxy;
 use crate::body::NUM_JOINTS;
@@ -49,27 +56,17 @@ pub struct ConsistencyOptions {
     /// Marching-cubes cells along the garment box's side.
     pub cells: usize,
     pub splat: SplatOptions,
-    /// Largest vertex step per iteration in metres (the IoU gradient is normalized to it).
-    pub vertex_step: f32,
-    pub momentum: f32,
-    pub sdf_learning_rate: f64,
-    /// SDF steps per iteration: the SDF must follow the vertices before the next re-extraction resets them.
-    pub sdf_steps: usize,
-    /// Steps of an IGR fit of each SDF to its moved proxy before every re-extraction (0: none). The pull
-    /// alone lags: on a pants and top capture, the moved proxies explained all views' masks better than at
-    /// the start (loss 0.077 -> 0.065) and their re-extracted SDFs worse (0.109).
-    pub refit_steps: usize,
-    pub refit_learning_rate: f64,
-    /// Weights of the SDF step's terms: onto the moved vertices, through the curves, across the caps.
-    pub pull_weight: f32,
+    /// Adam rate of the SDF's step on the mask loss at the start; it decays to a tenth (cosine).
+    pub learning_rate: f64,
+    /// Weights of the SDF step's other terms: through the curves, across the caps, unit gradient.
     pub curve_weight: f32,
     pub cap_weight: f32,
     pub eikonal_weight: f32,
     /// Eikonal points per step, near the proxy.
     pub eikonal_points: usize,
-    /// Proxy vertices (and anchor points) per SDF step, drawn anew each step: the network's cost is per point,
-    /// and a few thousand of a proxy's 10-20 thousand vertices pull it as well.
-    pub pull_points: usize,
+    /// Proxy vertices the mask loss reaches the network through per step, drawn anew each step from those
+    /// with a gradient: the network's cost is per point, and a random subset is an unbiased estimate.
+    pub surrogate_points: usize,
     pub seed: u64,
 }
 
@@ -86,20 +83,12 @@ impl Default for ConsistencyOptions {
                 radius: 1.25,
                 ..SplatOptions::default()
             },
-            vertex_step: 2e-3,
-            momentum: 0.9,
-            sdf_learning_rate: 1e-3,
-            // No pull by default: with the refit doing the following, the pull's extra steps made the top's
-            // masks worse on the capture above (its best SDF was then its first).
-            sdf_steps: 0,
-            refit_steps: 40,
-            refit_learning_rate: 2e-3,
-            pull_weight: 1.0,
+            learning_rate: 5e-4,
             curve_weight: 1.0,
             cap_weight: 1.0,
             eikonal_weight: 0.1,
-            eikonal_points: 2048,
-            pull_points: usize::MAX,
+            eikonal_points: 1024,
+            surrogate_points: 4096,
             seed: 5,
         }
     }
@@ -115,8 +104,6 @@ pub enum ConsistencyError {
     Render(#[from] RenderError),
     #[error("garment {0}: the SDF has no zero set left")]
     Vanished(usize),
-    #[error("samples of the moved proxy: {0}")]
-    Samples(crate::metrics::MetricsError),
     #[error("cancelled")]
     Cancelled,
 }
@@ -132,7 +119,8 @@ pub struct Anchors {
 struct Proxy {
     mesh: Mesh,
     weights: Vec<[f32; NUM_JOINTS]>,
-    velocity: Vec<[f32; 3]>,
+    /// Per vertex ∇f/|∇f|² at extraction: how it moves per unit of f (the zero set's implicit derivative).
+    directions: Vec<[f32; 3]>,
 }
 
 /// A garment's proxy in one view: world positions and each vertex's 3x3 linear map (row-major).
@@ -159,9 +147,6 @@ pub fn optimize(
     let mut best: Vec<Option<Best>> = sdfs.iter().map(|_| None).collect();
     for it in 0..options.iterations {
         if it % options.remesh_every.max(1) == 0 {
-            if it > 0 && options.refit_steps > 0 {
-                refit(sdfs, &proxies, options)?;
-            }
             proxies = remesh(sdfs, views, options)?;
             keep_best(&mut best, sdfs, &proxies, views, options)?;
         }
@@ -169,28 +154,21 @@ pub fn optimize(
             .map(|k| (it * options.views_per_iteration + k) * 7919 % views.count().max(1))
             .collect();
         let (losses, gradients) = mask_gradients(&proxies, views, &batch, options)?;
-        for (proxy, g) in proxies.iter_mut().zip(&gradients) {
-            step_vertices(proxy, g, options);
-        }
-        let pulled: Vec<Sdf> = std::mem::take(sdfs)
+        let stepped: Vec<Sdf> = std::mem::take(sdfs)
             .into_iter()
             .zip(optims.iter_mut())
-            .enumerate()
-            .map(|(g, (mut sdf, optim))| {
-                for _ in 0..options.sdf_steps {
-                    sdf = pull_sdf(
-                        sdf,
-                        optim,
-                        &proxies[g].mesh.vertices,
-                        &anchors[g],
-                        options,
-                        &mut rng,
-                    );
-                }
-                sdf
+            .zip(proxies.iter_mut().zip(&gradients).zip(anchors))
+            .map(|((sdf, optim), ((proxy, gradient), anchors))| {
+                let step = MaskStep {
+                    gradient,
+                    anchors,
+                    options,
+                    learning_rate: cosine_rate(options.learning_rate, it, options.iterations),
+                };
+                step.apply(sdf, optim, proxy, &mut rng)
             })
             .collect();
-        *sdfs = pulled;
+        *sdfs = stepped;
         let done = iteration_done(it, &losses);
         history.push(losses);
         if !done {
@@ -198,9 +176,6 @@ pub fn optimize(
         }
     }
     if options.iterations > 0 {
-        if options.refit_steps > 0 {
-            refit(sdfs, &proxies, options)?;
-        }
         let proxies = remesh(sdfs, views, options)?;
         keep_best(&mut best, sdfs, &proxies, views, options)?;
         for (sdf, best) in sdfs.iter_mut().zip(best) {
@@ -211,35 +186,6 @@ pub fn optimize(
     }
     Ok(history)
 }
-
-/// Fits each SDF to its moved proxy (closed, outward) by IGR from where it is: surface, normals, eikonal
-/// and the signed distance to the proxy.
-fn refit(
-    sdfs: &mut Vec<Sdf>,
-    proxies: &[Proxy],
-    options: &ConsistencyOptions,
-) -> Result<(), ConsistencyError> {
-    let igr_options = IgrOptions {
-        steps: options.refit_steps,
-        learning_rate: options.refit_learning_rate,
-        seed: options.seed,
-        ..IgrOptions::default()
-    };
-    let fitted = std::mem::take(sdfs)
-        .into_iter()
-        .zip(proxies)
-        .map(|(sdf, proxy)| {
-            let samples = OrientedSamples::of_mesh(&proxy.mesh, REFIT_SAMPLES, options.seed)
-                .map_err(ConsistencyError::Samples)?;
-            Ok(igr::fit(sdf, &samples, &igr_options, |_, _| true).0)
-        })
-        .collect::<Result<Vec<Sdf>, ConsistencyError>>()?;
-    *sdfs = fitted;
-    Ok(())
-}
-
-/// Samples of a moved proxy an SDF is refitted to: about two per proxy vertex.
-const REFIT_SAMPLES: usize = 30_000;
 
 /// A garment's lowest mask loss over all views at a re-extraction so far, and its SDF then.
 struct Best {
@@ -283,11 +229,18 @@ fn remesh(
                 return Err(ConsistencyError::Vanished(g));
             }
             let weights = views.weights(g, &surface.mesh.vertices);
-            let n = surface.mesh.vertices.len();
+            let (_, gradients) = sdf.values_and_gradients(&surface.mesh.vertices);
+            let directions = gradients
+                .iter()
+                .map(|g| {
+                    let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).max(MIN_GRADIENT2);
+                    g.map(|c| c / g2)
+                })
+                .collect();
             Ok(Proxy {
                 mesh: surface.mesh,
                 weights,
-                velocity: vec![[0.0; 3]; n],
+                directions,
             })
         })
         .collect()
@@ -363,28 +316,117 @@ fn occluder_depth(
     Ok(raster.depth)
 }
 
-/// One momentum step along the normalized negative gradient: the vertex with the largest gradient moves
-/// by `vertex_step`, the rest in proportion (an IoU gradient's scale depends on the image, not the shape).
-fn step_vertices(proxy: &mut Proxy, gradient: &[[f32; 3]], options: &ConsistencyOptions) {
-    let largest = gradient
-        .iter()
-        .map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt())
-        .fold(0.0f32, f32::max);
-    if largest <= 0.0 || !largest.is_finite() {
-        return;
-    }
-    let scale = options.vertex_step / largest;
-    for ((v, vel), g) in proxy
-        .mesh
-        .vertices
-        .iter_mut()
-        .zip(&mut proxy.velocity)
-        .zip(gradient)
-    {
-        for k in 0..3 {
-            vel[k] = options.momentum * vel[k] - scale * g[k];
-            v[k] += vel[k] * (1.0 - options.momentum);
+/// Floor of |∇f|² in a proxy's directions, so a flat spot of the SDF cannot send a vertex far.
+const MIN_GRADIENT2: f32 = 0.25;
+
+/// Largest move of a proxy vertex towards the new zero set per step, metres: the directions are from the
+/// last extraction, and a clamped step cannot run away where they have gone stale. At 5 mm the proxy
+/// lagged behind a shrinking sphere's zero set and the SDF overshot (0.44 -> 0.21 m, truth 0.24).
+const MAX_PROJECTION: f32 = 0.02;
+
+/// One garment's Adam step of its SDF on the mask loss through its zero set: the loss's gradient g at a
+/// proxy vertex reaches the network as the coefficient -(g·∇f/|∇f|²) on f there, besides the anchors
+/// and the eikonal term. The proxy then follows the new zero set by one Newton step.
+struct MaskStep<'a> {
+    gradient: &'a [[f32; 3]],
+    anchors: &'a Anchors,
+    options: &'a ConsistencyOptions,
+    learning_rate: f64,
+}
+
+impl MaskStep<'_> {
+    fn apply(
+        &self,
+        mut sdf: Sdf,
+        optim: &mut burn::optim::ModuleOptimizer,
+        proxy: &mut Proxy,
+        rng: &mut SplitMix64,
+    ) -> Sdf {
+        let Some(mut loss) = self.surrogate(&sdf, proxy, rng) else {
+            return sdf;
+        };
+        loss = loss + self.anchor_terms(&sdf, proxy, rng);
+        let grads = GradientsParams::from_grads(loss.backward(), &sdf.net);
+        sdf.net = optim.step(self.learning_rate, sdf.net, grads);
+        let values = sdf.values(&proxy.mesh.vertices);
+        for ((v, f), d) in proxy.mesh.vertices.iter_mut().zip(values).zip(&proxy.directions) {
+            for k in 0..3 {
+                v[k] -= (f * d[k]).clamp(-MAX_PROJECTION, MAX_PROJECTION);
+            }
         }
+        sdf
+    }
+
+    /// Σ c_v f(v) over a random subset of the vertices with a gradient, scaled so that its expectation is
+    /// the mean over all vertices with the coefficients normalized to mean magnitude 1 (Adam sees the
+    /// shape of the gradient, not the image's scale). `None` when no vertex has a gradient.
+    fn surrogate(&self, sdf: &Sdf, proxy: &Proxy, rng: &mut SplitMix64) -> Option<Tensor<1>> {
+        let coefficients: Vec<f32> = self
+            .gradient
+            .iter()
+            .zip(&proxy.directions)
+            .map(|(g, d)| -(g[0] * d[0] + g[1] * d[1] + g[2] * d[2]))
+            .collect();
+        let n = coefficients.len();
+        let mean_abs = coefficients.iter().map(|c| c.abs()).sum::<f32>() / n.max(1) as f32;
+        if mean_abs <= 0.0 || !mean_abs.is_finite() {
+            return None;
+        }
+        let moving: Vec<usize> = (0..n).filter(|&i| coefficients[i] != 0.0).collect();
+        let drawn: Vec<usize> = if moving.len() <= self.options.surrogate_points {
+            moving.clone()
+        } else {
+            (0..self.options.surrogate_points)
+                .map(|_| moving[(rng.next_u64() % moving.len() as u64) as usize])
+                .collect()
+        };
+        let share = moving.len() as f32 / (drawn.len().max(1) * n) as f32 / mean_abs;
+        let (points, weights): (Vec<[f32; 3]>, Vec<f32>) = drawn
+            .iter()
+            .map(|&i| (proxy.mesh.vertices[i], coefficients[i] * share))
+            .unzip();
+        let unit = sdf
+            .query(&points, false)
+            .value
+            .div_scalar(sdf.normalization.scale);
+        let weights = Tensor::<1>::from_floats(weights.as_slice(), &sdf.device);
+        Some((unit.reshape([points.len()]) * weights).sum())
+    }
+
+    /// The curves and caps on the zero set (RMS of f in network units) and unit gradient near the proxy.
+    fn anchor_terms(&self, sdf: &Sdf, proxy: &Proxy, rng: &mut SplitMix64) -> Tensor<1> {
+        let (options, anchors, scale) = (self.options, self.anchors, sdf.normalization.scale);
+        let unit_rms = |points: &[[f32; 3]]| {
+            let unit = sdf.query(points, false).value.div_scalar(scale);
+            unit.powi_scalar(2).mean().add_scalar(1e-12).sqrt()
+        };
+        let n = proxy.mesh.vertices.len().max(1) as u64;
+        let near: Vec<[f32; 3]> = (0..options.eikonal_points)
+            .map(|_| {
+                let p = proxy.mesh.vertices[(rng.next_u64() % n) as usize];
+                p.map(|c| c + 0.02 * scale * (2.0 * rng.next_f64() as f32 - 1.0))
+            })
+            .collect();
+        let mut loss = match sdf.query(&near, true).gradient {
+            Some(g) => {
+                let norms = g.powi_scalar(2).sum_dim(1).add_scalar(1e-12).sqrt();
+                norms
+                    .sub_scalar(1.0)
+                    .powi_scalar(2)
+                    .mean()
+                    .mul_scalar(options.eikonal_weight)
+            }
+            None => Tensor::<1>::zeros([1], &sdf.device),
+        };
+        if !anchors.curves.is_empty() && options.curve_weight > 0.0 {
+            let curves = subsample(&anchors.curves, options.surrogate_points, rng);
+            loss = loss + unit_rms(&curves).mul_scalar(options.curve_weight);
+        }
+        if !anchors.caps.is_empty() && options.cap_weight > 0.0 {
+            let caps = subsample(&anchors.caps, options.surrogate_points / 4, rng);
+            loss = loss + unit_rms(&caps).mul_scalar(options.cap_weight);
+        }
+        loss
     }
 }
 
@@ -398,51 +440,6 @@ fn subsample(points: &[[f32; 3]], count: usize, rng: &mut SplitMix64) -> Vec<[f3
         .collect()
 }
 
-/// One Adam step of the SDF towards the moved proxy, the anchors, and unit gradient near the proxy.
-fn pull_sdf(
-    mut sdf: Sdf,
-    optim: &mut burn::optim::ModuleOptimizer,
-    proxy: &[[f32; 3]],
-    anchors: &Anchors,
-    options: &ConsistencyOptions,
-    rng: &mut SplitMix64,
-) -> Sdf {
-    let scale = sdf.normalization.scale;
-    // The root mean square rather than REC-MV's mean |f|: a vertex already on the zero set then pulls with
-    // no force, where under |f| each of the many that did not move pushes with full force in a random
-    // direction, and Adam scales that noise up to the size of the real steps.
-    let unit_rms = |points: &[[f32; 3]]| {
-        let unit = sdf.query(points, false).value.div_scalar(scale);
-        unit.powi_scalar(2).mean().add_scalar(1e-12).sqrt()
-    };
-    let mut draw = |points: &[[f32; 3]]| subsample(points, options.pull_points, rng);
-    let mut loss = unit_rms(&draw(proxy)).mul_scalar(options.pull_weight);
-    if !anchors.curves.is_empty() {
-        loss = loss + unit_rms(&draw(&anchors.curves)).mul_scalar(options.curve_weight);
-    }
-    if !anchors.caps.is_empty() {
-        loss = loss + unit_rms(&draw(&anchors.caps)).mul_scalar(options.cap_weight);
-    }
-    let near: Vec<[f32; 3]> = (0..options.eikonal_points)
-        .map(|_| {
-            let p = proxy[(rng.next_u64() % proxy.len().max(1) as u64) as usize];
-            p.map(|c| c + 0.02 * scale * (2.0 * rng.next_f64() as f32 - 1.0))
-        })
-        .collect();
-    if let Some(gradient) = sdf.query(&near, true).gradient {
-        let norms = gradient.powi_scalar(2).sum_dim(1).add_scalar(1e-12).sqrt();
-        loss = loss
-            + norms
-                .sub_scalar(1.0)
-                .powi_scalar(2)
-                .mean()
-                .mul_scalar(options.eikonal_weight);
-    }
-    let grads = GradientsParams::from_grads(loss.backward(), &sdf.net);
-    sdf.net = optim.step(options.sdf_learning_rate, sdf.net, grads);
-    sdf
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -453,7 +450,8 @@ mod tests {
     const SIDE: usize = 64;
     const TRUE_RADIUS: f32 = 0.24;
 
-    /// Four cameras around a sphere at the origin; each target is the true sphere's silhouette.
+    /// Four cameras around a sphere at the origin; each target is the true sphere's silhouette, dilated
+    /// by a pixel as the capture's labels are (the splat's soft edge reaches past the points).
     struct Spheres {
         cameras: Vec<Camera>,
         targets: Vec<Vec<bool>>,
@@ -487,8 +485,9 @@ mod tests {
                             let closest = [0, 1, 2].map(|k| o[k] + t * d[k]);
                             norm(sub(closest, [0.0; 3])) <= TRUE_RADIUS
                         })
-                        .collect()
+                        .collect::<Vec<bool>>()
                 })
+                .map(|t| crate::render::splat::dilate(&t, SIDE, SIDE, 1).unwrap())
                 .collect();
             Self { cameras, targets }
         }
@@ -529,8 +528,7 @@ mod tests {
         mesh.vertices.iter().map(|&p| norm(p)).sum::<f32>() / mesh.vertices.len() as f32
     }
 
-    /// A sphere too large for its silhouettes shrinks towards the true one under the mask loop alone, its
-    /// SDF refitted to the moved proxy every ten iterations.
+    /// A sphere too large for its silhouettes shrinks towards the true one under the mask loop alone.
     #[test]
     fn the_masks_pull_a_too_large_sphere_towards_the_true_one() {
         let device = Device::flex().autodiff();
@@ -549,7 +547,6 @@ mod tests {
             iterations: 30,
             remesh_every: 10,
             cells: 32,
-            refit_steps: 20,
             ..ConsistencyOptions::default()
         };
         let history = optimize(
@@ -566,9 +563,9 @@ mod tests {
             first = history[0][0],
             last = history[history.len() - 1][0]
         );
-        // Measured: 0.441 -> 0.404 and 0.441 -> 0.425 m in two builds, truth 0.24: inwards, slowly.
+        // Measured: 0.441 -> 0.231 m (mask loss 0.711 -> 0.189); a pixel is 1.9 cm at the sphere.
         assert!(
-            end < start - 0.005 && end > TRUE_RADIUS - 0.02,
+            (end - TRUE_RADIUS).abs() < 0.02,
             "radius {start} -> {end}, truth {TRUE_RADIUS}"
         );
     }
