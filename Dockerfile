@@ -14,7 +14,10 @@ COPY tests ./tests
 RUN cargo build --release --locked --bin recmv
 
 FROM debian:bookworm-slim
-RUN useradd --system --home /var/lib/recmv --create-home recmv \
+# CA certificates: webhooks are https, verified against the system's roots (rustls, no OpenSSL).
+RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --home /var/lib/recmv --create-home recmv \
     && mkdir -p /var/lib/recmv/data && chown recmv /var/lib/recmv/data
 COPY --from=build /src/target/release/recmv /usr/local/bin/recmv
 USER recmv

@@ -235,6 +235,14 @@ paths:
       description: |
         With an `Idempotency-Key`, the same key and body answer the same job (with
         `Idempotent-Replayed: true`); the same key with another body answers 422.
+
+        With a `webhook`, the job's events named in `webhook_events` (default `terminal`) are POSTed to
+        it (see the callback `jobEvent`), signed as Standard Webhooks says with the tenant's secret. The URL
+        must be https, and the server refuses one whose host is (or, when each attempt resolves it,
+        resolves to) a private, loopback or link-local address, unless started with `--webhook-allow`
+        naming the network; http is accepted only to loopback hosts, and only when the server is started
+        with `--webhook-allow-http` (for tests). A refused URL answers 422 `invalid-request` naming the
+        field; a name that resolves to a refused address fails its deliveries (see the deliveries).
       parameters:
         - name: Idempotency-Key
           in: header
@@ -266,6 +274,50 @@ paths:
         "422": { $ref: "#/components/responses/Unprocessable" }
         "500": { $ref: "#/components/responses/Internal" }
         "503": { $ref: "#/components/responses/Unavailable" }
+      callbacks:
+        jobEvent:
+          "{$request.body#/webhook}":
+            post:
+              summary: One of the job's events, as its webhook asked for.
+              description: |
+                The body is the event as the event stream carries it (an `Event`) with the job as
+                `GET /v1/jobs/{job_id}` shows it under `job` (as it was when the delivery was first sent).
+                Every event the webhook names gets one delivery (`progress` at most every
+                `--webhook-progress-secs`, 5 s by default); a job's deliveries are sent one at a time, in
+                event order (one waiting for a retry holds back the job's later ones). The signature is Standard Webhooks': base64 of
+                HMAC-SHA256, keyed with the base64-decoded part of the tenant's secret after `whsec_`, over
+                `webhook-id.webhook-timestamp.body`; verify it (and that the timestamp is within 5 minutes)
+                before trusting the body. Any 2xx answer delivers it. Network errors, timeouts, 408, 429
+                and 5xx are retried with exponential backoff and jitter (at least `Retry-After`), up to
+                `--webhook-max-attempts` (8) attempts, under the same `webhook-id`: deduplicate on it.
+                Other answers (redirects are not followed) fail the delivery at once. At most 4 KiB of an
+                answer's body is read.
+              parameters:
+                - name: webhook-id
+                  in: header
+                  required: true
+                  description: The delivery's id (`msg_` and 32 hex digits), the same on every attempt.
+                  schema: { type: string }
+                - name: webhook-timestamp
+                  in: header
+                  required: true
+                  description: The attempt's time, seconds since the Unix epoch.
+                  schema: { type: string, pattern: "^[0-9]+$" }
+                - name: webhook-signature
+                  in: header
+                  required: true
+                  description: "`v1,` and the base64 signature."
+                  schema: { type: string }
+              requestBody:
+                required: true
+                content:
+                  application/json:
+                    schema: { $ref: "#/components/schemas/WebhookPayload" }
+              responses:
+                "2XX":
+                  description: Delivered.
+                default:
+                  description: Not delivered; retried for network errors, 408, 429 and 5xx.
     get:
       tags: [jobs]
       operationId: listJobs
@@ -388,6 +440,37 @@ paths:
             text/event-stream:
               schema: { type: string }
               itemSchema: { $ref: "#/components/schemas/Event" }
+        "400": { $ref: "#/components/responses/BadRequest" }
+        "401": { $ref: "#/components/responses/Unauthorized" }
+        "429": { $ref: "#/components/responses/TooManyRequests" }
+        "404": { $ref: "#/components/responses/NotFound" }
+        "500": { $ref: "#/components/responses/Internal" }
+        "503": { $ref: "#/components/responses/Unavailable" }
+  /v1/jobs/{job_id}/deliveries:
+    parameters:
+      - { $ref: "#/components/parameters/JobId" }
+    get:
+      tags: [jobs]
+      operationId: jobDeliveries
+      summary: The job's webhook deliveries, in event order, with every attempt's status code and times.
+      parameters:
+        - name: after
+          in: query
+          required: false
+          description: "`next_cursor` of the previous page (an event id)."
+          schema: { type: string, pattern: "^[0-9]{1,18}$" }
+        - name: limit
+          in: query
+          required: false
+          schema: { type: integer, minimum: 1, maximum: 100, default: 100 }
+      responses:
+        "200":
+          description: One page.
+          headers:
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/DeliveryPage" }
         "400": { $ref: "#/components/responses/BadRequest" }
         "401": { $ref: "#/components/responses/Unauthorized" }
         "429": { $ref: "#/components/responses/TooManyRequests" }
@@ -817,11 +900,26 @@ components:
           additionalProperties: false
           properties:
             max_attempts: { type: [integer, "null"], minimum: 1, maximum: 10 }
+        webhook:
+          type: [string, "null"]
+          maxLength: 2048
+          pattern: "^https?://"
+          description: |
+            Where the job's events are POSTed (see the `jobEvent` callback): an https URL whose host is a
+            public address, unless the server allows otherwise.
+        webhook_events:
+          type: [array, "null"]
+          minItems: 1
+          description: The events delivered to `webhook` (it must be set); `[terminal]` when absent.
+          items: { $ref: "#/components/schemas/WebhookEvent" }
+    WebhookEvent:
+      type: string
+      enum: [started, stage_finished, progress, artifact, terminal]
     Job:
       type: object
-      required: [id, capture_id, status, garments, preset, threads, options, stage, progress, queue_position,
-                 eta_seconds, stages, attempt, max_attempts, error, created_at, started_at, finished_at,
-                 updated_at, artifacts, links]
+      required: [id, capture_id, status, garments, preset, threads, options, webhook, webhook_events, stage,
+                 progress, queue_position, eta_seconds, stages, attempt, max_attempts, error, created_at,
+                 started_at, finished_at, updated_at, artifacts, links]
       properties:
         id: { type: string }
         capture_id: { type: string }
@@ -832,6 +930,11 @@ components:
         preset: { $ref: "#/components/schemas/Preset" }
         threads: { type: integer, minimum: 1 }
         options: { type: object }
+        webhook: { type: [string, "null"], description: The job's webhook URL. }
+        webhook_events:
+          type: array
+          description: The events delivered to the webhook (empty without one).
+          items: { $ref: "#/components/schemas/WebhookEvent" }
         stage: { type: [string, "null"], description: The current (or last) stage. }
         progress: { type: number, minimum: 0, maximum: 1 }
         queue_position: { type: [integer, "null"], minimum: 1, description: While queued; 1 runs next. }
@@ -867,6 +970,7 @@ components:
             events: { type: string }
             cancel: { type: string }
             result: { type: [string, "null"] }
+            deliveries: { type: string }
     ArtifactRef:
       type: object
       required: [name, bytes, content_type, sha256, url]
@@ -902,3 +1006,51 @@ components:
             artifact {name, bytes, content_type, url}; retry {message, attempt, error};
             terminal {status, error?}.
         created_at: { type: string, format: date-time }
+    WebhookPayload:
+      description: The event as the event stream carries it, and the job.
+      allOf:
+        - { $ref: "#/components/schemas/Event" }
+        - type: object
+          required: [job]
+          properties:
+            job: { $ref: "#/components/schemas/Job" }
+    DeliveryAttempt:
+      type: object
+      required: [attempt, started_at, finished_at, status_code, error]
+      properties:
+        attempt: { type: integer, minimum: 1 }
+        started_at: { type: string, format: date-time }
+        finished_at:
+          type: [string, "null"]
+          format: date-time
+          description: Null while in flight, or when the server stopped during the attempt.
+        status_code:
+          type: [integer, "null"]
+          description: The receiver's HTTP status; null when none came (network error, timeout, refused).
+        error: { type: [string, "null"], description: Why the attempt did not deliver. }
+    Delivery:
+      type: object
+      required: [id, event_id, kind, url, status, next_attempt_at, attempts, created_at, updated_at]
+      properties:
+        id: { type: string, description: "The `webhook-id` header of every attempt." }
+        event_id: { type: integer, description: The event it carries (its SSE id). }
+        kind: { $ref: "#/components/schemas/WebhookEvent" }
+        url: { type: string }
+        status: { type: string, enum: [pending, delivered, failed] }
+        next_attempt_at:
+          type: [string, "null"]
+          format: date-time
+          description: While pending, when it is (re)tried.
+        attempts:
+          type: array
+          items: { $ref: "#/components/schemas/DeliveryAttempt" }
+        created_at: { type: string, format: date-time }
+        updated_at: { type: string, format: date-time }
+    DeliveryPage:
+      type: object
+      required: [deliveries, next_cursor]
+      properties:
+        deliveries:
+          type: array
+          items: { $ref: "#/components/schemas/Delivery" }
+        next_cursor: { type: [string, "null"] }

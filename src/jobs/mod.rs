@@ -7,7 +7,8 @@
 //! pipeline never blocks on it), where it is written to the event table and announced to SSE followers.
 //!
 //! The parts: `worker` (claims, the worker loop, ending an attempt), `execute` (the run thread), `lease`
-//! (heartbeats and the reaper), `progress` (events and the shown progress), `cancel`, `retention`, `error`.
+//! (heartbeats and the reaper), `progress` (events and the shown progress), `cancel`, `retention`, `error`,
+//! and `webhook` (the deliveries of the outbox that event writes fill).
 
 mod cancel;
 mod error;
@@ -16,6 +17,7 @@ mod lease;
 pub mod metrics;
 mod progress;
 mod retention;
+pub mod webhook;
 mod worker;
 
 use std::collections::HashMap;

@@ -1,11 +1,13 @@
 //! `recmv serve`'s settings, each a flag with an environment variable, and the API key file.
-//! Keys map to tenants; without keys the server only binds loopback.
+//! Keys map to tenants (with their webhook secrets); without keys the server only binds loopback.
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
+
+use crate::jobs::webhook::{Net, Secret, SecretError, TargetPolicy};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ServeConfig {
@@ -37,7 +39,8 @@ pub struct ServeConfig {
     /// long after its upload.
     #[arg(long, env = "RECMV_ARTIFACT_RETENTION_SECS", default_value_t = 7 * 24 * 3600)]
     pub artifact_retention_secs: u64,
-    /// File of API keys, one `KEY TENANT` per line; when set every /v1 route needs `Authorization: Bearer KEY`.
+    /// File of API keys, one `KEY TENANT [WEBHOOK_SECRET]` per line; when set every /v1 route needs
+    /// `Authorization: Bearer KEY`. A tenant without a `whsec_...` secret gets one generated, shown once.
     #[arg(long, env = "RECMV_API_KEYS")]
     pub api_keys: Option<PathBuf>,
     /// Requests per second each tenant may make to /v1 routes, refilled continuously (0 = unlimited).
@@ -73,6 +76,27 @@ pub struct ServeConfig {
     /// Seconds between SSE keep-alive comments.
     #[arg(long, env = "RECMV_SSE_KEEPALIVE_SECS", default_value_t = 15)]
     pub sse_keepalive_secs: u64,
+    /// Networks webhooks may reach although private, loopback or link-local (comma-separated CIDRs such
+    /// as `10.20.0.0/16`); without them such addresses are refused.
+    #[arg(long, env = "RECMV_WEBHOOK_ALLOW", value_delimiter = ',')]
+    pub webhook_allow: Vec<String>,
+    /// Testing aid: accept http:// webhook URLs to loopback hosts (which --webhook-allow must list too).
+    #[arg(long, env = "RECMV_WEBHOOK_ALLOW_HTTP")]
+    pub webhook_allow_http: bool,
+    /// Attempts per webhook delivery before it is marked failed.
+    #[arg(long, env = "RECMV_WEBHOOK_MAX_ATTEMPTS", default_value_t = 8)]
+    pub webhook_max_attempts: i64,
+    /// Milliseconds before a delivery's first retry; each later one waits twice as long (jittered, at most
+    /// an hour), and at least as long as the receiver's Retry-After.
+    #[arg(long, env = "RECMV_WEBHOOK_BACKOFF_MS", default_value_t = 2000)]
+    pub webhook_backoff_ms: u64,
+    /// Milliseconds one delivery attempt may take, connecting and answering.
+    #[arg(long, env = "RECMV_WEBHOOK_TIMEOUT_MS", default_value_t = 10_000)]
+    pub webhook_timeout_ms: u64,
+    /// Seconds at least between two `progress` deliveries of a job; the progress events in between are not
+    /// delivered (the event stream has them all).
+    #[arg(long, env = "RECMV_WEBHOOK_PROGRESS_SECS", default_value_t = 5)]
+    pub webhook_progress_secs: u64,
     /// SMPL-layout body model (.npz); default the embedded open body. Set from the global `--body-model`.
     #[arg(skip)]
     pub body_model: Option<PathBuf>,
@@ -90,8 +114,21 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{path}:{line}: expected `KEY TENANT`")]
+    #[error("{path}:{line}: expected `KEY TENANT [WEBHOOK_SECRET]`")]
     KeyLine { path: String, line: usize },
+    #[error("{path}:{line}: the webhook secret: {source}")]
+    KeySecret {
+        path: String,
+        line: usize,
+        #[source]
+        source: SecretError,
+    },
+    #[error("{path}:{line}: tenant {tenant} has another webhook secret on an earlier line")]
+    SecondSecret {
+        path: String,
+        line: usize,
+        tenant: String,
+    },
     #[error("{path}: no API keys in the file")]
     NoKeys { path: String },
     #[error("refusing to listen on {0} without API keys: pass --api-keys FILE, or bind a loopback address")]
@@ -100,10 +137,12 @@ pub enum ConfigError {
     Invalid(String),
 }
 
-/// API keys by the sha256 of the key, so a lookup compares digests, not the secrets themselves.
+/// API keys by the sha256 of the key, so a lookup compares digests, not the secrets themselves; and the
+/// webhook secrets the file gives its tenants.
 #[derive(Debug, Clone, Default)]
 pub struct ApiKeys {
     by_digest: HashMap<[u8; 32], String>,
+    secrets: HashMap<String, Secret>,
 }
 
 impl ApiKeys {
@@ -120,9 +159,12 @@ impl ApiKeys {
                 continue;
             }
             let mut parts = line.split_whitespace();
-            match (parts.next(), parts.next(), parts.next()) {
-                (Some(key), Some(tenant), None) => {
+            match (parts.next(), parts.next(), parts.next(), parts.next()) {
+                (Some(key), Some(tenant), secret, None) => {
                     keys.by_digest.insert(digest(key), tenant.to_string());
+                    if let Some(secret) = secret {
+                        keys.add_secret(&shown, i + 1, tenant, secret)?;
+                    }
                 }
                 _ => {
                     return Err(ConfigError::KeyLine {
@@ -138,8 +180,40 @@ impl ApiKeys {
         Ok(keys)
     }
 
+    fn add_secret(&mut self, path: &str, line: usize, tenant: &str, text: &str) -> Result<(), ConfigError> {
+        let secret = Secret::parse(text).map_err(|source| ConfigError::KeySecret {
+            path: path.to_string(),
+            line,
+            source,
+        })?;
+        match self.secrets.get(tenant) {
+            Some(known) if *known != secret => Err(ConfigError::SecondSecret {
+                path: path.to_string(),
+                line,
+                tenant: tenant.to_string(),
+            }),
+            _ => {
+                self.secrets.insert(tenant.to_string(), secret);
+                Ok(())
+            }
+        }
+    }
+
     pub fn tenant(&self, key: &str) -> Option<&str> {
         self.by_digest.get(&digest(key)).map(String::as_str)
+    }
+
+    /// Every tenant of the file, sorted.
+    pub fn tenants(&self) -> Vec<String> {
+        let mut t: Vec<String> = self.by_digest.values().cloned().collect();
+        t.sort();
+        t.dedup();
+        t
+    }
+
+    /// The webhook secret the file gives the tenant.
+    pub fn secret(&self, tenant: &str) -> Option<&Secret> {
+        self.secrets.get(tenant)
     }
 }
 
@@ -172,7 +246,32 @@ impl ServeConfig {
         if self.max_attempts < 1 {
             return Err(ConfigError::Invalid("--max-attempts must be at least 1".into()));
         }
-        Ok(())
+        if self.webhook_max_attempts < 1 {
+            return Err(ConfigError::Invalid(
+                "--webhook-max-attempts must be at least 1".into(),
+            ));
+        }
+        if self.webhook_timeout_ms == 0 || self.webhook_backoff_ms == 0 {
+            return Err(ConfigError::Invalid(
+                "--webhook-timeout-ms and --webhook-backoff-ms must be above 0".into(),
+            ));
+        }
+        self.webhook_policy().map(|_| ())
+    }
+
+    /// What webhooks may reach, from --webhook-allow and --webhook-allow-http.
+    pub fn webhook_policy(&self) -> Result<TargetPolicy, ConfigError> {
+        let allow = self
+            .webhook_allow
+            .iter()
+            .filter(|n| !n.trim().is_empty())
+            .map(|n| n.parse::<Net>())
+            .collect::<Result<Vec<Net>, String>>()
+            .map_err(|e| ConfigError::Invalid(format!("--webhook-allow: {e}")))?;
+        Ok(TargetPolicy {
+            allow,
+            allow_http: self.webhook_allow_http,
+        })
     }
 
     /// The thread budget, with 0 meaning every core.
@@ -201,9 +300,37 @@ mod tests {
         std::fs::write(&p, "k1 alice extra\n").unwrap();
         assert!(matches!(
             ApiKeys::load(&p),
-            Err(ConfigError::KeyLine { line: 1, .. })
+            Err(ConfigError::KeySecret { line: 1, .. })
         ));
         std::fs::write(&p, "# none\n").unwrap();
         assert!(matches!(ApiKeys::load(&p), Err(ConfigError::NoKeys { .. })));
+    }
+
+    #[test]
+    fn key_file_gives_webhook_secrets() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("keys");
+        let s1 = "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw";
+        std::fs::write(&p, format!("k1 alice {s1}\nk2 alice {s1}\nk3 bob\n")).unwrap();
+        let keys = ApiKeys::load(&p).unwrap();
+        assert_eq!(keys.tenants(), ["alice", "bob"]);
+        assert_eq!(keys.secret("alice").map(Secret::encode).as_deref(), Some(s1));
+        assert!(keys.secret("bob").is_none());
+        std::fs::write(&p, "k1 alice whsec_short\n").unwrap();
+        assert!(matches!(
+            ApiKeys::load(&p),
+            Err(ConfigError::KeySecret { line: 1, .. })
+        ));
+        let other = Secret::generate().unwrap().encode();
+        std::fs::write(&p, format!("k1 alice {s1}\nk2 alice {other}\n")).unwrap();
+        assert!(matches!(
+            ApiKeys::load(&p),
+            Err(ConfigError::SecondSecret { line: 2, .. })
+        ));
+        std::fs::write(&p, format!("k1 alice {s1} extra\n")).unwrap();
+        assert!(matches!(
+            ApiKeys::load(&p),
+            Err(ConfigError::KeyLine { line: 1, .. })
+        ));
     }
 }

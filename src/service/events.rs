@@ -80,19 +80,23 @@ struct Follower {
     done: bool,
 }
 
-fn sse_event(e: &EventRecord) -> Event {
-    let data = serde_json::json!({
+/// An event as clients see it: SSE's `data:`, and the core of a webhook's payload.
+pub fn event_json(e: &EventRecord) -> serde_json::Value {
+    serde_json::json!({
         "id": e.id,
         "job_id": e.job_id,
         "attempt": e.attempt,
         "kind": e.kind,
         "data": super::error::event_data(&e.data),
         "created_at": rfc3339(e.created_at),
-    });
+    })
+}
+
+fn sse_event(e: &EventRecord) -> Event {
     Event::default()
         .id(e.id.to_string())
         .event(e.kind.clone())
-        .data(data.to_string())
+        .data(event_json(e).to_string())
 }
 
 fn events(state: Follower) -> impl Stream<Item = Result<Event, Infallible>> {

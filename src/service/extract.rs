@@ -1,5 +1,5 @@
-//! Request extractors whose rejections are the API's problem+json errors: JSON bodies, paths, queries,
-//! and the tenant the auth middleware resolved.
+//! Request extractors whose rejections are the API's problem+json errors: JSON bodies, paths, queries
+//! (and the page size they share), and the tenant the auth middleware resolved.
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -78,5 +78,16 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ApiQuery<T> {
             .await
             .map(|Query(t)| ApiQuery(t))
             .map_err(|e| ApiError::BadRequest(e.body_text()))
+    }
+}
+
+/// A listing's `limit` query parameter: 1 to 100, `default` when absent.
+pub fn page_limit(text: Option<&str>, default: i64) -> Result<i64, ApiError> {
+    match text {
+        None => Ok(default),
+        Some(s) => match s.parse::<i64>() {
+            Ok(n) if (1..=100).contains(&n) => Ok(n),
+            _ => Err(ApiError::BadRequest(format!("limit must be 1 to 100, not {s:?}"))),
+        },
     }
 }

@@ -1,5 +1,5 @@
-//! Job routes: create (202, Idempotency-Key), list (newest first, cursor, status filter), get, cancel,
-//! delete. Handlers validate and enqueue; they never run a stage.
+//! Job routes: create (202, Idempotency-Key, optional webhook), list (newest first, cursor, status filter),
+//! get, cancel, delete. Handlers validate and enqueue; they never run a stage.
 
 use axum::extract::State;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -9,13 +9,13 @@ use sha2::{Digest, Sha256};
 
 use super::AppState;
 use super::error::{ApiError, ApiResult};
-use super::extract::{ApiJson, ApiPath, ApiQuery, Tenant};
+use super::extract::{ApiJson, ApiPath, ApiQuery, Tenant, page_limit};
 use crate::garment::GarmentType;
 use crate::jobs::hex;
 use crate::recon::Preset;
 use crate::store::{
-    CancelOutcome, CaptureRef, CreateOutcome, JobOptions, JobRecord, JobRequest, JobStatus, NewJob, now_ms,
-    rfc3339,
+    CancelOutcome, CaptureRef, CreateOutcome, JobOptions, JobRecord, JobRequest, JobStatus, JobStore, NewJob,
+    StoreResult, now_ms, rfc3339,
 };
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -30,15 +30,20 @@ pub struct CreateJob {
     threads: Option<u32>,
     #[serde(default)]
     options: JobOptions,
+    // Skipped when absent, so the fingerprints of Idempotency-Keys stored before webhooks still match.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    webhook: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    webhook_events: Option<Vec<String>>,
 }
 
 const MAX_KEY_LEN: usize = 255;
 
-/// The job as the API shows it.
-pub async fn view(app: &AppState, job: &JobRecord) -> ApiResult<serde_json::Value> {
+/// The job as the API (and a webhook's payload) shows it.
+pub async fn view(store: &dyn JobStore, job: &JobRecord) -> StoreResult<serde_json::Value> {
     let base = format!("/v1/jobs/{}", job.id);
     let queue_position = if job.status == JobStatus::Queued {
-        Some(app.store.queue_position(job.seq).await?)
+        Some(store.queue_position(job.seq).await?)
     } else {
         None
     };
@@ -50,7 +55,7 @@ pub async fn view(app: &AppState, job: &JobRecord) -> ApiResult<serde_json::Valu
         _ => None,
     };
     let artifacts: Vec<serde_json::Value> = if job.status == JobStatus::Succeeded {
-        app.store
+        store
             .artifacts(&job.id)
             .await?
             .into_iter()
@@ -85,6 +90,8 @@ pub async fn view(app: &AppState, job: &JobRecord) -> ApiResult<serde_json::Valu
         "preset": r.preset,
         "threads": job.threads,
         "options": r.options,
+        "webhook": r.webhook.as_ref().map(|w| &w.url),
+        "webhook_events": r.webhook.as_ref().map_or(&[][..], |w| &w.events[..]),
         "stage": job.stage,
         "progress": if job.status == JobStatus::Succeeded { 1.0 } else { job.progress },
         "queue_position": queue_position,
@@ -102,6 +109,7 @@ pub async fn view(app: &AppState, job: &JobRecord) -> ApiResult<serde_json::Valu
             "self": base,
             "events": format!("{base}/events"),
             "cancel": format!("{base}/cancel"),
+            "deliveries": format!("{base}/deliveries"),
             "result": (job.status == JobStatus::Succeeded).then(|| format!("{base}/result.glb")),
         },
     }))
@@ -154,6 +162,12 @@ pub async fn create(
         Some(n) => i64::from(n),
         None => app.config.max_attempts,
     };
+    let webhook = super::webhooks::requested(
+        &app.webhook_policy,
+        body.webhook.as_deref(),
+        body.webhook_events.as_deref(),
+        (app.config.webhook_progress_secs as i64).saturating_mul(1000),
+    )?;
     let Some(capture) = app.store.get_capture(&tenant.0, &body.capture_id).await? else {
         return Err(ApiError::UnknownCapture(format!(
             "no capture {:?}; upload one with POST /v1/captures and use the id it answers",
@@ -181,7 +195,8 @@ pub async fn create(
         body.garments.clone(),
         body.preset,
         body.options.clone(),
-    );
+    )
+    .with_webhook(webhook);
     let new = NewJob {
         id: uuid::Uuid::new_v4().simple().to_string(),
         tenant: tenant.0.clone(),
@@ -209,7 +224,7 @@ pub async fn create(
         });
         app.jobs.wake();
     }
-    let body = view(&app, &job).await?;
+    let body = view(app.store.as_ref(), &job).await?;
     let mut resp = (StatusCode::ACCEPTED, axum::Json(body)).into_response();
     if let Ok(v) = HeaderValue::from_str(&format!("/v1/jobs/{}", job.id)) {
         resp.headers_mut().insert(header::LOCATION, v);
@@ -239,13 +254,7 @@ pub async fn list(
         .map(|s| s.parse::<JobStatus>())
         .transpose()
         .map_err(|e| ApiError::BadRequest(format!("status: {e}")))?;
-    let limit = match q.limit.as_deref() {
-        None => 20,
-        Some(s) => match s.parse::<i64>() {
-            Ok(n) if (1..=100).contains(&n) => n,
-            _ => return Err(ApiError::BadRequest(format!("limit must be 1 to 100, not {s:?}"))),
-        },
-    };
+    let limit = page_limit(q.limit.as_deref(), 20)?;
     let before =
         match q.cursor.as_deref() {
             None => None,
@@ -259,7 +268,7 @@ pub async fn list(
         .flatten();
     let mut items = Vec::with_capacity(jobs.len());
     for j in &jobs {
-        items.push(view(&app, j).await?);
+        items.push(view(app.store.as_ref(), j).await?);
     }
     Ok(axum::Json(serde_json::json!({ "jobs": items, "next_cursor": next })).into_response())
 }
@@ -277,7 +286,7 @@ pub async fn get_one(
     ApiPath(id): ApiPath<String>,
 ) -> ApiResult<Response> {
     let job = load(&app, &tenant, &id).await?;
-    Ok(axum::Json(view(&app, &job).await?).into_response())
+    Ok(axum::Json(view(app.store.as_ref(), &job).await?).into_response())
 }
 
 pub async fn cancel(
@@ -304,7 +313,11 @@ pub async fn cancel(
             j
         }
     };
-    Ok((StatusCode::ACCEPTED, axum::Json(view(&app, &job).await?)).into_response())
+    Ok((
+        StatusCode::ACCEPTED,
+        axum::Json(view(app.store.as_ref(), &job).await?),
+    )
+        .into_response())
 }
 
 pub async fn remove(

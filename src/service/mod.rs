@@ -5,7 +5,7 @@
 //! it, CORS for the configured origins and a latency observation; /v1 routes are authenticated, then rate
 //! limited per tenant. Short routes also get a timeout and a global concurrency limit that sheds load
 //! with 503; uploads and streams (SSE, downloads) get their own limits and no timeout, so neither is ever
-//! cut off while in progress.
+//! cut off while in progress. Beside the job workers runs the webhook dispatcher (`jobs::webhook`).
 
 mod artifacts;
 mod captures;
@@ -16,6 +16,7 @@ mod extract;
 mod jobs_api;
 mod limits;
 mod ops;
+mod webhooks;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -35,8 +36,10 @@ use tower_http::trace::TraceLayer;
 use crate::body::BodyModel;
 use crate::capture::Limits;
 use crate::jobs::metrics::{Histogram, label_value};
+use crate::jobs::webhook::retry::Backoff;
+use crate::jobs::webhook::{ClientError, Deliveries, TargetPolicy, WebhookConfig};
 use crate::jobs::{Jobs, JobsConfig};
-use crate::store::{Blobs, JobStore, SqliteStore, StoreError};
+use crate::store::{Blobs, JobStore, SqliteStore, StoreError, WebhookStore};
 
 pub use config::{ApiKeys, ConfigError, ServeConfig};
 pub use error::ApiError;
@@ -71,6 +74,10 @@ pub enum ServeError {
     },
     #[error("validation thread pool: {0}")]
     Pool(#[from] rayon::ThreadPoolBuildError),
+    #[error("webhook secrets: {0}")]
+    Secrets(#[from] webhooks::SecretsError),
+    #[error("{0}")]
+    WebhookClient(#[from] ClientError),
 }
 
 /// The one shared state: configuration, the stores, the running queue.
@@ -81,8 +88,12 @@ pub struct Inner {
     config: ServeConfig,
     keys: Option<ApiKeys>,
     store: Arc<dyn JobStore>,
+    /// The webhook outbox and secrets (the same database as `store`).
+    hooks: Arc<dyn WebhookStore>,
     files: Arc<Blobs>,
     jobs: Arc<Jobs>,
+    deliveries: Arc<Deliveries>,
+    webhook_policy: TargetPolicy,
     /// Per-tenant request rate on /v1; `None` when unlimited.
     limiter: Option<limits::TenantLimiter>,
     /// Uploads are validated here, one at a time, so validation never takes a running job's cores.
@@ -156,6 +167,12 @@ fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
             "/v1/jobs/{job_id}/events",
             Stream,
             get(events::follow),
+        ),
+        (
+            Method::GET,
+            "/v1/jobs/{job_id}/deliveries",
+            Short,
+            get(webhooks::list),
         ),
         (
             Method::GET,
@@ -394,7 +411,15 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         capture_limits: limits,
         owner: format!("{}-{}", std::process::id(), uuid::Uuid::new_v4().simple()),
     };
-    let store: Arc<dyn JobStore> = Arc::new(store);
+    let sqlite = Arc::new(store);
+    let store: Arc<dyn JobStore> = sqlite.clone();
+    let hooks: Arc<dyn WebhookStore> = sqlite;
+    let deliveries = Deliveries::new(
+        hooks.clone(),
+        Arc::new(webhooks::JobPayloads(store.clone())),
+        webhooks::secrets(hooks.as_ref(), keys.as_ref()).await?,
+        webhook_config(&config)?,
+    )?;
     let files = Arc::new(files);
     let body = Arc::new(body);
     let jobs = Jobs::new(store.clone(), files.clone(), body.clone(), jobs_config);
@@ -404,11 +429,14 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         .thread_name(|i| format!("validate-{i}"))
         .build()?;
     Ok(AppState(Arc::new(Inner {
+        webhook_policy: config.webhook_policy()?,
         config,
         keys,
         store,
+        hooks,
         files,
         jobs,
+        deliveries,
         limiter,
         validation_pool: Arc::new(validation_pool),
         body,
@@ -417,6 +445,20 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         ]),
         thread_budget,
     })))
+}
+
+fn webhook_config(config: &ServeConfig) -> Result<WebhookConfig, ConfigError> {
+    Ok(WebhookConfig {
+        policy: config.webhook_policy()?,
+        timeout: Duration::from_millis(config.webhook_timeout_ms),
+        max_attempts: config.webhook_max_attempts,
+        backoff: Backoff {
+            base: Duration::from_millis(config.webhook_backoff_ms),
+            max: Duration::from_secs(3600),
+        },
+        concurrency: 8,
+        poll: Duration::from_secs(5),
+    })
 }
 
 /// Runs the server until SIGINT or SIGTERM, on its own tokio runtime.
@@ -436,6 +478,7 @@ async fn run(config: ServeConfig) -> Result<(), ServeError> {
     let bind = config.bind;
     let state = build(config).await?;
     state.jobs.start();
+    state.deliveries.start(state.jobs.subscribe());
     let listener = tokio::net::TcpListener::bind(bind)
         .await
         .map_err(|source| ServeError::Io {

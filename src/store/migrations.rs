@@ -14,6 +14,7 @@ const FILES: &[(i64, &str, &str)] = &[
         "capture retention",
         include_str!("../../migrations/2_capture_retention.sql"),
     ),
+    (3, "webhooks", include_str!("../../migrations/3_webhooks.sql")),
 ];
 
 /// The migrator over [`FILES`]; checksums are those `sqlx::migrate!` stored, so older databases still open.

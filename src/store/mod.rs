@@ -1,5 +1,5 @@
-//! Durable state of the service: captures, jobs (the queue), their events and artifacts. Rows behind the
-//! `JobStore` trait (SQLite today, PostgreSQL next); bytes in an object store (`Blobs`: local files or S3).
+//! Durable state of the service: captures, jobs (the queue), their events, artifacts and webhook outbox. Rows
+//! behind `JobStore` and `WebhookStore` (SQLite today, PostgreSQL next); bytes in an object store (`Blobs`).
 
 pub mod blobs;
 pub mod failure;
@@ -8,6 +8,7 @@ mod removal;
 pub mod request;
 pub mod scratch;
 pub mod sqlite;
+pub mod webhooks;
 
 use std::fmt;
 use std::future::Future;
@@ -19,9 +20,12 @@ use serde::Serialize;
 pub use blobs::{Blobs, ObjectCheckpoints, ObjectStream, Stored, scratch_for};
 pub use failure::JobFailure;
 pub use removal::{delete_capture, expire_captures};
-pub use request::{CaptureRef, JobOptions, JobRequest};
+pub use request::{CaptureRef, JobOptions, JobRequest, WebhookEvent, WebhookRequest};
 pub use scratch::{ScratchDir, ScratchFile, Staging};
 pub use sqlite::SqliteStore;
+pub use webhooks::{
+    AttemptEnd, AttemptRecord, Delivery, DeliveryRecord, DeliveryStatus, NextStep, WebhookStore,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {

@@ -26,6 +26,50 @@ pub struct CaptureRef {
     pub format: String,
 }
 
+/// An event a job's webhook can be called for; each name is the kind of the event it carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WebhookEvent {
+    Started,
+    StageFinished,
+    Progress,
+    Artifact,
+    Terminal,
+}
+
+impl WebhookEvent {
+    pub const ALL: [WebhookEvent; 5] = [
+        WebhookEvent::Started,
+        WebhookEvent::StageFinished,
+        WebhookEvent::Progress,
+        WebhookEvent::Artifact,
+        WebhookEvent::Terminal,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WebhookEvent::Started => "started",
+            WebhookEvent::StageFinished => "stage_finished",
+            WebhookEvent::Progress => "progress",
+            WebhookEvent::Artifact => "artifact",
+            WebhookEvent::Terminal => "terminal",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<WebhookEvent> {
+        WebhookEvent::ALL.into_iter().find(|e| e.as_str() == s)
+    }
+}
+
+/// Where a job's events are POSTed, and which of them.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WebhookRequest {
+    pub url: String,
+    pub events: Vec<WebhookEvent>,
+    /// Progress events are delivered at most this often: the server's setting when the job was created.
+    pub progress_interval_ms: i64,
+}
+
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct JobRequest {
     pub version: u32,
@@ -34,6 +78,9 @@ pub struct JobRequest {
     pub preset: Preset,
     #[serde(default)]
     pub options: JobOptions,
+    /// Absent in rows written before webhooks, and in jobs without one: the layout stays version 2.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub webhook: Option<WebhookRequest>,
 }
 
 /// Version 1 (unversioned): the client's JSON with the capture's keys added beside it.
@@ -60,7 +107,12 @@ impl JobRequest {
             garments,
             preset,
             options,
+            webhook: None,
         }
+    }
+
+    pub fn with_webhook(self, webhook: Option<WebhookRequest>) -> Self {
+        JobRequest { webhook, ..self }
     }
 
     /// Reads any layout this code or an earlier one wrote.
@@ -115,7 +167,31 @@ mod tests {
     #[test]
     fn round_trips() {
         let r = sample();
-        assert_eq!(JobRequest::decode(&r.encode()), Ok(r));
+        assert_eq!(JobRequest::decode(&r.encode()), Ok(r.clone()));
+        assert!(
+            !r.encode().contains("webhook"),
+            "no webhook, no key: older servers read it as before"
+        );
+        let hooked = r.with_webhook(Some(WebhookRequest {
+            url: "https://example.com/hook".into(),
+            events: vec![WebhookEvent::StageFinished, WebhookEvent::Terminal],
+            progress_interval_ms: 5000,
+        }));
+        let text = hooked.encode();
+        assert!(
+            text.contains(r#""events":["stage_finished","terminal"]"#),
+            "{text}"
+        );
+        assert_eq!(JobRequest::decode(&text), Ok(hooked));
+    }
+
+    #[test]
+    fn webhook_event_names_are_event_kinds() {
+        for e in WebhookEvent::ALL {
+            assert_eq!(WebhookEvent::parse(e.as_str()), Some(e));
+            assert_eq!(serde_json::to_value(e).unwrap(), e.as_str());
+        }
+        assert_eq!(WebhookEvent::parse("queued"), None);
     }
 
     #[test]

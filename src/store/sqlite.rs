@@ -1,6 +1,8 @@
 //! The job store on SQLite in WAL mode: captures, the queue with its leases and fencing, events, artifacts.
 //! Runtime-checked queries only; each queue transition is one statement with its affected rows checked.
 
+mod webhooks;
+
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -170,7 +172,9 @@ async fn insert_event(
     .bind(now)
     .fetch_one(&mut **tx)
     .await?;
-    event_from_row(&row)
+    let event = event_from_row(&row)?;
+    webhooks::enqueue(tx, &event).await?;
+    Ok(event)
 }
 
 /// A succeeded job's terminal event carries progress 1, the end of the never-decreasing series.

@@ -20,6 +20,8 @@ pub struct Server {
     child: Child,
     pub base: String,
     pub data: PathBuf,
+    /// (tenant, secret) of the webhook secrets this start generated and showed.
+    pub new_webhook_secrets: Vec<(String, String)>,
 }
 
 impl Server {
@@ -42,18 +44,30 @@ impl Server {
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if let Some(url) = line.strip_prefix("recmv listening on ") {
-                    let _ = tx.send(url.to_string());
-                }
+                let _ = tx.send(line);
             }
         });
-        let base = rx
-            .recv_timeout(Duration::from_secs(60))
-            .expect("the server did not start");
+        // The secrets are shown before the server listens.
+        let mut new_webhook_secrets = Vec::new();
+        let base = loop {
+            let line = rx
+                .recv_timeout(Duration::from_secs(60))
+                .expect("the server did not start");
+            if let Some(url) = line.strip_prefix("recmv listening on ") {
+                break url.to_string();
+            }
+            if let Some(rest) = line.strip_prefix("recmv webhook secret for tenant ")
+                && let Some((tenant, tail)) = rest.split_once(": ")
+            {
+                let secret = tail.split_whitespace().next().unwrap_or_default();
+                new_webhook_secrets.push((tenant.to_string(), secret.to_string()));
+            }
+        };
         Server {
             child,
             base,
             data: data.to_path_buf(),
+            new_webhook_secrets,
         }
     }
 
@@ -199,7 +213,17 @@ pub fn tar_gz_of(files: &[(String, Vec<u8>)]) -> Vec<u8> {
 }
 
 pub fn client() -> reqwest::Client {
-    reqwest::Client::builder().build().unwrap()
+    client_with(reqwest::header::HeaderMap::new())
+}
+
+/// A client that sends `headers` with every request. reqwest comes with rustls but no crypto provider
+/// (the server's webhook sender picks one), so the process's provider is installed first.
+pub fn client_with(headers: reqwest::header::HeaderMap) -> reqwest::Client {
+    recmv::jobs::webhook::send::install_tls_provider();
+    reqwest::Client::builder()
+        .default_headers(headers)
+        .build()
+        .unwrap()
 }
 
 /// Posts a zip as a capture upload and answers the status and the JSON body (capture or problem).
@@ -303,6 +327,7 @@ pub async fn count_rows(data: &Path, table: &str) -> i64 {
         "capture" => "SELECT COUNT(*) AS n FROM capture",
         "job" => "SELECT COUNT(*) AS n FROM job",
         "job_event" => "SELECT COUNT(*) AS n FROM job_event",
+        "webhook_delivery" => "SELECT COUNT(*) AS n FROM webhook_delivery",
         _ => panic!("unknown table {table}"),
     };
     let n: i64 = sqlx::query(sql).fetch_one(&pool).await.unwrap().get("n");
