@@ -47,6 +47,89 @@ macro_rules! first_of_its_job {
     };
 }
 
+/// Due deliveries whose last attempt a stopped process left open get it recorded as interrupted; those
+/// whose attempts are used up fail.
+async fn retire_stale(tx: &mut Transaction<'_, Sqlite>, now: i64, max: i64) -> StoreResult<()> {
+    sqlx::query(
+        "UPDATE webhook_attempt SET error = ?, updated_at = ? WHERE finished_at IS NULL AND error IS NULL \
+         AND delivery_id IN (SELECT delivery_id FROM webhook_delivery \
+                             WHERE status = 'pending' AND next_attempt_at <= ?)",
+    )
+    .bind(INTERRUPTED)
+    .bind(now)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    sqlx::query(
+        "UPDATE webhook_delivery SET status = 'failed', updated_at = ? \
+         WHERE status = 'pending' AND next_attempt_at <= ? AND attempts >= ?",
+    )
+    .bind(now)
+    .bind(now)
+    .bind(max)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+/// The oldest due delivery that is first of its job, leased to a new attempt.
+async fn take_due(
+    tx: &mut Transaction<'_, Sqlite>,
+    now: i64,
+    lease_ms: i64,
+) -> StoreResult<Option<sqlx::sqlite::SqliteRow>> {
+    let row = sqlx::query(concat!(
+        "UPDATE webhook_delivery SET attempts = attempts + 1, next_attempt_at = ?, updated_at = ? \
+         WHERE delivery_id = (SELECT delivery_id FROM webhook_delivery d \
+                              WHERE status = 'pending' AND next_attempt_at <= ? AND ",
+        first_of_its_job!(),
+        " ORDER BY next_attempt_at, event_id LIMIT 1) AND status = 'pending' \
+         RETURNING delivery_id, job_id, event_id, tenant, url, attempts, body"
+    ))
+    .bind(now + lease_ms)
+    .bind(now)
+    .bind(now)
+    .fetch_optional(&mut **tx)
+    .await?;
+    Ok(row)
+}
+
+/// Records the start of the attempt `take_due` leased, and reads the event it carries.
+async fn start_attempt(
+    tx: &mut Transaction<'_, Sqlite>,
+    row: &sqlx::sqlite::SqliteRow,
+    now: i64,
+) -> StoreResult<Delivery> {
+    let id: String = row.try_get("delivery_id")?;
+    let attempt: i64 = row.try_get("attempts")?;
+    sqlx::query(
+        "INSERT INTO webhook_attempt (delivery_id, attempt, started_at, created_at, updated_at) \
+         VALUES (?, ?, ?, ?, ?)",
+    )
+    .bind(&id)
+    .bind(attempt)
+    .bind(now)
+    .bind(now)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    let event = sqlx::query(
+        "SELECT event_id, job_id, attempt, kind, data, created_at FROM job_event WHERE event_id = ?",
+    )
+    .bind(row.try_get::<i64, _>("event_id")?)
+    .fetch_one(&mut **tx)
+    .await?;
+    Ok(Delivery {
+        id,
+        job_id: row.try_get("job_id")?,
+        tenant: row.try_get("tenant")?,
+        url: row.try_get("url")?,
+        attempt,
+        body: row.try_get("body")?,
+        event: event_from_row(&event)?,
+    })
+}
+
 fn status_of(s: &str) -> StoreResult<DeliveryStatus> {
     DeliveryStatus::parse(s).ok_or_else(|| StoreError::Corrupt(format!("webhook_delivery.status {s:?}")))
 }
@@ -54,72 +137,13 @@ fn status_of(s: &str) -> StoreResult<DeliveryStatus> {
 impl SqliteStore {
     async fn claim_delivery_inner(&self, now: i64, lease_ms: i64, max: i64) -> StoreResult<Option<Delivery>> {
         let mut tx = self.pool.begin().await?;
-        sqlx::query(
-            "UPDATE webhook_attempt SET error = ?, updated_at = ? WHERE finished_at IS NULL AND error IS NULL \
-             AND delivery_id IN (SELECT delivery_id FROM webhook_delivery \
-                                 WHERE status = 'pending' AND next_attempt_at <= ?)",
-        )
-        .bind(INTERRUPTED)
-        .bind(now)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
-        sqlx::query(
-            "UPDATE webhook_delivery SET status = 'failed', updated_at = ? \
-             WHERE status = 'pending' AND next_attempt_at <= ? AND attempts >= ?",
-        )
-        .bind(now)
-        .bind(now)
-        .bind(max)
-        .execute(&mut *tx)
-        .await?;
-        let row = sqlx::query(concat!(
-            "UPDATE webhook_delivery SET attempts = attempts + 1, next_attempt_at = ?, updated_at = ? \
-             WHERE delivery_id = (SELECT delivery_id FROM webhook_delivery d \
-                                  WHERE status = 'pending' AND next_attempt_at <= ? AND ",
-            first_of_its_job!(),
-            " ORDER BY next_attempt_at, event_id LIMIT 1) AND status = 'pending' \
-             RETURNING delivery_id, job_id, event_id, tenant, url, attempts, body"
-        ))
-        .bind(now + lease_ms)
-        .bind(now)
-        .bind(now)
-        .fetch_optional(&mut *tx)
-        .await?;
-        let Some(row) = row else {
-            tx.commit().await?;
-            return Ok(None);
-        };
-        let id: String = row.try_get("delivery_id")?;
-        let attempt: i64 = row.try_get("attempts")?;
-        sqlx::query(
-            "INSERT INTO webhook_attempt (delivery_id, attempt, started_at, created_at, updated_at) \
-             VALUES (?, ?, ?, ?, ?)",
-        )
-        .bind(&id)
-        .bind(attempt)
-        .bind(now)
-        .bind(now)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
-        let event = sqlx::query(
-            "SELECT event_id, job_id, attempt, kind, data, created_at FROM job_event WHERE event_id = ?",
-        )
-        .bind(row.try_get::<i64, _>("event_id")?)
-        .fetch_one(&mut *tx)
-        .await?;
-        let delivery = Delivery {
-            id,
-            job_id: row.try_get("job_id")?,
-            tenant: row.try_get("tenant")?,
-            url: row.try_get("url")?,
-            attempt,
-            body: row.try_get("body")?,
-            event: event_from_row(&event)?,
+        retire_stale(&mut tx, now, max).await?;
+        let delivery = match take_due(&mut tx, now, lease_ms).await? {
+            Some(row) => Some(start_attempt(&mut tx, &row, now).await?),
+            None => None,
         };
         tx.commit().await?;
-        Ok(Some(delivery))
+        Ok(delivery)
     }
 
     async fn end_attempt_inner(
