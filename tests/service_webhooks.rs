@@ -313,6 +313,26 @@ async fn a_receiver_failing_twice_gets_three_attempts_with_growing_gaps() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_receivers_retry_after_is_honoured_over_a_shorter_backoff() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = hooked_server(dir.path(), &["--webhook-backoff-ms", "100"]);
+    let secret = s.new_webhook_secrets[0].1.clone();
+    let c = client();
+    let rx = Receiver::start(&secret, &["--fail", "1", "--retry-after", "2"]);
+    let id = job_with_hook(&c, &s, json!({ "webhook": rx.url })).await;
+    cancel(&c, &s, &id).await;
+    let (first, second) = (rx.next(Duration::from_secs(60)), rx.next(Duration::from_secs(60)));
+    assert_eq!(first["id"], second["id"]);
+    // Our own backoff would be 75-100 ms; the receiver asked for 2 s.
+    let g = gap(&first, &second);
+    assert!(g >= 1.9, "retried after {g:.3} s");
+    assert_eq!(
+        wait_for_status(&c, &s, &id, "delivered").await["attempts"][1]["status_code"],
+        200
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_delivery_that_never_succeeds_is_given_up_after_the_configured_attempts() {
     let dir = tempfile::tempdir().unwrap();
     let s = hooked_server(

@@ -2,9 +2,10 @@
 package (the Standard Webhooks reference library, not the service's own code): the genuine request must
 verify, the same request with a tampered body and with a timestamp outside the tolerance must not.
 
-Usage: receiver.py SECRET [--fail N] [--hold-first SECONDS]
-Prints `listening PORT`, then one JSON line per request. The first N requests are answered 500; with
---hold-first the first request gets no answer for SECONDS (for a server killed while it waits).
+Usage: receiver.py SECRET [--fail N] [--retry-after SECONDS] [--hold-first SECONDS]
+Prints `listening PORT`, then one JSON line per request. The first N requests are answered 500 (with
+Retry-After when given); with --hold-first the first request gets no answer for SECONDS (for a server
+killed while it waits).
 Binds 127.0.0.1 only.
 """
 
@@ -81,6 +82,8 @@ class Handler(BaseHTTPRequestHandler):
         status = 500 if n <= ARGS.fail else 200
         try:
             self.send_response(status)
+            if status == 500 and ARGS.retry_after:
+                self.send_header("retry-after", str(ARGS.retry_after))
             self.send_header("content-length", "0")
             self.end_headers()
         except OSError:
@@ -95,6 +98,7 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("secret")
     p.add_argument("--fail", type=int, default=0)
+    p.add_argument("--retry-after", type=int, default=0)
     p.add_argument("--hold-first", type=float, default=0)
     ARGS = p.parse_args()
     WEBHOOK = Webhook(ARGS.secret)
