@@ -6,7 +6,8 @@
 //! network directly through the zero set's implicit derivative (a vertex moves by -δf ∇f/|∇f|² when f
 //! changes by δf), which needs no refit: with vertex steps and a refit of the SDF to them before each
 //! re-extraction, a dress's mask loss over all views went 0.1355 -> 0.1351 in 60 iterations; stepped
-//! directly, 0.1355 -> 0.0692 (20 frames, 256 px).
+//! directly (a first form of this step: mesh normals, every proxy vertex, a constant rate), 0.1355 ->
+//! 0.0692 (20 frames, 256 px), and its canonical CD to the truth 1.57 -> 0.62 cm.
 //!
 //! The SDF step also keeps the zero set through the garment's curves and, for a bottom garment, across
 //! the cap of its waist (REC-MV's closed surface of a curve), which no mask sees under a top. The
