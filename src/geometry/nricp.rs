@@ -49,11 +49,13 @@ pub struct Target {
 
 impl Target {
     /// A mesh's vertices with their area-weighted normals, all usable.
+    /// Every vertex with its normal, usable unless its normal is zero (its faces cancel).
     pub fn from_mesh(mesh: &Mesh) -> Self {
+        let normals = mesh.vertex_normals();
         Self {
             points: mesh.vertices.clone(),
-            normals: mesh.vertex_normals(),
-            usable: vec![true; mesh.vertices.len()],
+            usable: normals.iter().map(|n| norm(*n) > 0.0).collect(),
+            normals,
         }
     }
 }
@@ -224,7 +226,15 @@ fn check_target(target: &Target) -> Result<(), NricpError> {
     }
     finite(&target.points, "target point")?;
     finite(&target.normals, "target normal")?;
-    if let Some(index) = target.normals.iter().position(|n| norm(*n) == 0.0) {
+    // A degenerate vertex of a marching-cubes surface (its faces cancel) has no normal; unusable, it is
+    // never matched, so only usable points need one.
+    let unusable_or_oriented = |(n, u): (&[f32; 3], &bool)| !*u || norm(*n) > 0.0;
+    if let Some(index) = target
+        .normals
+        .iter()
+        .zip(&target.usable)
+        .position(|p| !unusable_or_oriented(p))
+    {
         return Err(NricpError::ZeroNormal { index });
     }
     if !target.usable.iter().any(|&u| u) {
@@ -1115,6 +1125,9 @@ mod tests {
         let mut flat = good.clone();
         flat.normals[5] = [0.0; 3];
         assert_eq!(run(&source, &flat, &[], &o), NricpError::ZeroNormal { index: 5 });
+        // Unusable, a point needs no normal: a degenerate marching-cubes vertex is left out, not fatal.
+        flat.usable[5] = false;
+        assert!(register(&source, &flat, &[], &o).is_ok());
         let mut bad_source = source.clone();
         bad_source.vertices[2][0] = f32::INFINITY;
         assert_eq!(

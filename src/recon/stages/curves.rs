@@ -2,8 +2,6 @@
 //! templates aligned to them, and the job's mask check, which holds a curve where the template had it
 //! when aligning to it explains the parsing masks worse.
 
-use rayon::prelude::*;
-
 use super::super::curves::Curve3d;
 use super::super::curves::stage::{
     Aligned, CurveContext, CurveFit, CurveReport, align_templates, curves_from_templates, fit_curves,
@@ -12,7 +10,7 @@ use super::super::curves::stage::{
 use super::super::pipeline::ReconError;
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::curves2d::Observed;
-use super::pose::pose_frame;
+use super::pose::mean_mask_ious;
 use super::templates::Prepared;
 use super::{decode_templates, encode_templates};
 use crate::garment::{GarmentType, Skin, Template};
@@ -145,28 +143,12 @@ impl MaskCheck<'_> {
     /// Mean IoU per garment over the check's frames.
     fn ious(&self, templates: &[Template]) -> Vec<f64> {
         let (capture, body, p) = (self.cx.run.capture, self.cx.run.body, self.prepared);
-        let per_frame: Vec<Vec<f64>> = self
-            .frames
-            .par_iter()
-            .filter_map(|&fi| {
-                let f = capture.frames.get(fi)?;
-                let (posed, body_vertices) = pose_frame(body, &p.shaped, templates, &p.weights, f);
-                let views: Vec<super::super::report::GarmentView> = templates
-                    .iter()
-                    .zip(&posed)
-                    .map(|(t, p)| (t.garment_type, t.mesh.faces.as_slice(), p.as_slice()))
-                    .collect();
-                super::super::report::frame_ious(capture, fi, &views, &body_vertices, &body.faces)
-            })
-            .collect();
-        (0..templates.len())
-            .map(|g| per_frame.iter().map(|v| v[g]).sum::<f64>() / per_frame.len().max(1) as f64)
-            .collect()
+        mean_mask_ious(capture, body, &p.shaped, (templates, &p.weights), self.frames)
     }
 }
 
 /// An IoU change smaller than this is noise of the rasterization, not evidence.
-const IOU_SLACK: f64 = 0.005;
+pub(super) const IOU_SLACK: f64 = 0.005;
 
 /// The job's own check on the alignment: per garment, fitted curves are held where the template had
 /// them, one at a time, while holding one explains the parsing masks better (a wrong 2D curve must

@@ -5,12 +5,13 @@ use rayon::prelude::*;
 
 use super::super::curves::stage::{CurveTrack, curve_tracks};
 use super::super::pipeline::ReconError;
+use super::super::report::{GarmentView, frame_ious};
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::curves::Fitted;
 use super::register::Registered;
 use super::templates::Prepared;
 use crate::body::{BodyModel, NUM_JOINTS, ShapedBody};
-use crate::capture::Frame;
+use crate::capture::{Capture, Frame};
 use crate::export::{GarmentTrack, Sequence};
 use crate::garment::Template;
 
@@ -44,6 +45,32 @@ pub fn pose_frame(
         .map(|(t, w)| skin.apply_all(&t.mesh.vertices, w))
         .collect();
     (garments, skin.apply_all(&shaped.vertices, &body.weights))
+}
+
+/// Mean mask IoU per garment over `frames` of `capture`, the garments posed with their weights.
+pub fn mean_mask_ious(
+    capture: &Capture,
+    body: &BodyModel,
+    shaped: &ShapedBody,
+    (templates, weights): (&[Template], &[Vec<[f32; NUM_JOINTS]>]),
+    frames: &[usize],
+) -> Vec<f64> {
+    let per_frame: Vec<Vec<f64>> = frames
+        .par_iter()
+        .filter_map(|&fi| {
+            let f = capture.frames.get(fi)?;
+            let (posed, body_vertices) = pose_frame(body, shaped, templates, weights, f);
+            let views: Vec<GarmentView> = templates
+                .iter()
+                .zip(&posed)
+                .map(|(t, p)| (t.garment_type, t.mesh.faces.as_slice(), p.as_slice()))
+                .collect();
+            frame_ious(capture, fi, &views, &body_vertices, &body.faces)
+        })
+        .collect();
+    (0..templates.len())
+        .map(|g| per_frame.iter().map(|v| v[g]).sum::<f64>() / per_frame.len().max(1) as f64)
+        .collect()
 }
 
 impl StageInfo for Pose {

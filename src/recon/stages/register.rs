@@ -2,12 +2,15 @@
 //! by non-rigid ICP with its boundary held on the curves: the open mesh every frame poses.
 //!
 //! Only surface the views could have seen is a target (REC-MV's 12 views around the garment), so caps and
-//! the folds between legs do not pull the mesh.
+//! the folds between legs do not pull the mesh. A registered garment that explains its parsing masks worse
+//! than its curve-aligned template did keeps the template: on a walking dress (seed 11, 30 frames) the
+//! surface stages once took its mask IoU from 0.930 to 0.771.
 
-use super::super::pipeline::ReconError;
+use super::super::pipeline::{ReconError, keyframe_indices};
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::super::surface::visible::seen_from_around;
-use super::curves::Fitted;
+use super::curves::{Fitted, IOU_SLACK};
+use super::pose::mean_mask_ious;
 use super::surface::Surfaces;
 use super::templates::Prepared;
 use super::{decode_templates, encode_templates};
@@ -46,10 +49,12 @@ impl Register {
         let loops: Vec<Vec<u32>> = template.curves.iter().map(|(_, l)| l.clone()).collect();
         let dense = densify_to(&template.mesh, &loops, vertices).map_err(|e| fail(e.to_string()))?;
         let usable = seen_from_around(surface, VIEWS).map_err(|e| fail(e.to_string()))?;
-        let target = Target {
-            usable,
-            ..Target::from_mesh(surface)
-        };
+        let mut target = Target::from_mesh(surface);
+        target
+            .usable
+            .iter_mut()
+            .zip(usable)
+            .for_each(|(u, seen)| *u &= seen);
         let fixed: Vec<(u32, [f32; 3])> = dense
             .loops
             .iter()
@@ -94,7 +99,8 @@ impl Stage for Register {
             templates.push(self.register_one(template, surface, options.registered_vertices)?);
             cx.progress(templates.len() as f64 / fitted.templates.len() as f64, &[]);
         }
-        Ok(self.with_weights(prepared, templates))
+        let registered = self.with_weights(prepared, templates);
+        Ok(self.checked(cx, prepared, fitted, registered))
     }
 
     fn checkpoint_key(&self, cx: &StageCx, (prepared, _, surfaces): &Self::Input<'_>) -> serde_json::Value {
@@ -119,6 +125,48 @@ impl Stage for Register {
 }
 
 impl Register {
+    /// Each garment's registered mesh, or its curve-aligned template where that explained the keyframes'
+    /// parsing masks better (by more than the rasterization's noise), with a warning.
+    fn checked(
+        &self,
+        cx: &StageCx,
+        prepared: &Prepared,
+        fitted: &Fitted,
+        registered: Registered,
+    ) -> Registered {
+        let frames = keyframe_indices(
+            cx.run.capture.frames.len(),
+            cx.run.options.preset.curve_keyframes(),
+        );
+        let (capture, body, shaped) = (cx.run.capture, cx.run.body, &prepared.shaped);
+        let aligned = mean_mask_ious(
+            capture,
+            body,
+            shaped,
+            (&fitted.templates, &prepared.weights),
+            &frames,
+        );
+        let surfaced = mean_mask_ious(
+            capture,
+            body,
+            shaped,
+            (&registered.templates, &registered.weights),
+            &frames,
+        );
+        let mut templates = registered.templates;
+        for (g, template) in templates.iter_mut().enumerate() {
+            if surfaced[g] + IOU_SLACK < aligned[g] {
+                cx.warn(format!(
+                    "{}: the registered surface matched the parsing masks worse (IoU {:.3} vs {:.3}); keeping \
+                     the curve-aligned template",
+                    template.garment_type, surfaced[g], aligned[g]
+                ));
+                *template = fitted.templates[g].clone();
+            }
+        }
+        self.with_weights(prepared, templates)
+    }
+
     fn with_weights(&self, prepared: &Prepared, templates: Vec<Template>) -> Registered {
         let weights = templates
             .iter()
