@@ -24,6 +24,7 @@ use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
 use crate::geometry::Mesh;
 use crate::geometry::marching_cubes::MarchingCubesError;
+use crate::geometry::mesh::dot;
 use crate::metrics::SplitMix64;
 use crate::render::splat::{SplatError, SplatOptions, silhouette_loss};
 use crate::render::{MeshView, RasterOptions, RenderError, rasterize_world};
@@ -195,7 +196,7 @@ struct Best {
 }
 
 /// Scores every garment's fresh proxy on all views and keeps each SDF that beats its best so far: a batch
-/// of two views is a noisy gradient, and on some captures the loop wandered off and ended worse than it
+/// of a few views is a noisy gradient, and on some captures the loop wandered off and ended worse than it
 /// began (a pants' mean IoU 0.90 -> 0.87); the loop's result is never worse than its start on the masks.
 fn keep_best(
     best: &mut [Option<Best>],
@@ -234,7 +235,7 @@ fn remesh(
             let directions = gradients
                 .iter()
                 .map(|g| {
-                    let g2 = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).max(MIN_GRADIENT2);
+                    let g2 = dot(*g, *g).max(MIN_GRADIENT2);
                     g.map(|c| c / g2)
                 })
                 .collect();
@@ -366,7 +367,7 @@ impl MaskStep<'_> {
             .gradient
             .iter()
             .zip(&proxy.directions)
-            .map(|(g, d)| -(g[0] * d[0] + g[1] * d[1] + g[2] * d[2]))
+            .map(|(g, d)| -dot(*g, *d))
             .collect();
         let n = coefficients.len();
         let mean_abs = coefficients.iter().map(|c| c.abs()).sum::<f32>() / n.max(1) as f32;
