@@ -1,6 +1,6 @@
 //! Pipeline benchmark: the standard preset on 60 synthetic frames at 512x512 in a 2-thread pool, with the
 //! time of its curve stages (2D curves, 3D fits, alignment, the mask check), of its surface stages
-//! (implicit surfaces, registration) and of the whole run, whose target is at most 10 minutes.
+//! (implicit surfaces, registration), of the per-frame dynamics and of the whole run, whose target is at most 10 minutes.
 
 use recmv::body::BodyModel;
 use recmv::garment::GarmentType;
@@ -39,6 +39,7 @@ fn main() {
                 preset: Preset::Standard,
                 template_only: false,
                 sizes: None,
+                dynamics_sizes: None,
             };
             let result = run(
                 &synth.capture,
@@ -60,10 +61,11 @@ fn main() {
             };
             let (extract, fit) = (seconds("curves2d"), seconds("curves"));
             let (surface, register) = (seconds("surface"), seconds("register"));
+            let dynamics = seconds("dynamics");
             println!(
                 "{} {motion:?}: 60 frames 512x512, {} keyframes, 2 threads: 2D curves {extract:.3} s, \
                  fit + align + mask check {fit:.2} s, curve stages total {:.2} s ({} curves); implicit \
-                 surfaces {surface:.1} s, registration {register:.1} s; whole run {:.1} s (target <= 600 s)",
+                 surfaces {surface:.1} s, registration {register:.1} s, dynamics {dynamics:.1} s; whole run {:.1} s (target <= 600 s)",
                 garments.iter().map(|g| g.as_str()).collect::<Vec<_>>().join("+"),
                 Preset::Standard.curve_keyframes(),
                 extract + fit,

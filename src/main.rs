@@ -193,6 +193,7 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
         preset,
         template_only: false,
         sizes: None,
+        dynamics_sizes: None,
     };
     let t = Instant::now();
     let result = recon::run(
@@ -376,6 +377,7 @@ fn run(cli: Cli) -> CliResult {
                 preset,
                 template_only: no_curves,
                 sizes: None,
+                dynamics_sizes: None,
             };
             let progress = |e: ProgressEvent| match e {
                 ProgressEvent::StageFinished { stage, seconds, .. } => eprintln!("  {stage}: {seconds:.2} s"),

@@ -54,6 +54,7 @@ fn baseline_poses_templates_with_the_body_and_exports_them() {
         preset: Preset::Preview,
         template_only: false,
         sizes: None,
+        dynamics_sizes: None,
     };
     let result = recon::run(
         &cap,
@@ -154,6 +155,7 @@ fn rest_pose_reproduces_the_template_exactly_and_checkpoints_resume() {
         preset: Preset::Preview,
         template_only: false,
         sizes: None,
+        dynamics_sizes: None,
     };
     let first = recon::run(
         &cap,
@@ -195,6 +197,7 @@ fn cancel_and_bad_outfits_stop_the_run() {
         preset: Preset::Preview,
         template_only: false,
         sizes: None,
+        dynamics_sizes: None,
     };
     let e = recon::run(
         &cap,
@@ -216,6 +219,7 @@ fn cancel_and_bad_outfits_stop_the_run() {
             preset: Preset::Preview,
             template_only: false,
             sizes: None,
+            dynamics_sizes: None,
         };
         let e = recon::run(
             &cap,

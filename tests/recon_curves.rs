@@ -42,6 +42,7 @@ fn capture_of(garments: Vec<GarmentType>, motion: Motion, frames: usize) -> (Bod
         preset: Preset::Preview,
         template_only: false,
         sizes: None,
+        dynamics_sizes: None,
     };
     (body, synth, options)
 }

@@ -73,6 +73,7 @@ fn surfaces_bring_a_dress_closer_to_the_truth_and_resume_from_their_checkpoints(
             preset: Preset::Preview,
             template_only: false,
             sizes,
+            dynamics_sizes: None,
         };
         recon::run(
             &synth.capture,

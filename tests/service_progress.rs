@@ -112,6 +112,7 @@ async fn progress_never_goes_backwards_over_sse_or_polling() {
         preset: recmv::recon::Preset::Preview,
         template_only: false,
         sizes: None,
+        dynamics_sizes: None,
     };
     assert_eq!(stages, recmv::recon::stage_names(&preview));
 }

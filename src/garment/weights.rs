@@ -97,6 +97,16 @@ impl WeightSource for GarmentWeights<'_> {
             None => (w, dw),
         }
     }
+
+    /// The weights alone: the dynamics stage reads them at every displaced vertex of every frame it
+    /// poses, where the field's gradient was a tenth of the loop's time.
+    fn weights_at(&self, p: [f32; 3]) -> [f32; NUM_JOINTS] {
+        let w = self.field.weights_at(p);
+        match &self.hanging {
+            Some(h) => h.blend(p, w, [[0.0; 3]; NUM_JOINTS]).0,
+            None => w,
+        }
+    }
 }
 
 /// Skinning weights for every vertex of `template`, whose subject's pelvis joint is at `pelvis`
@@ -123,6 +133,34 @@ mod tests {
     use super::*;
     use crate::body::{BodyModel, skinning};
     use crate::garment::make_template;
+
+    /// The weights-only path gives the weights of the path with gradients, inside the grid and past it.
+    #[test]
+    fn weights_alone_are_the_weights_with_gradients() {
+        let body = BodyModel::embedded().unwrap();
+        let shaped = body.shaped(&[0.0; 10]).unwrap();
+        let field = SkinningField::build(&shaped.vertices, &body.weights, 32, 0.1);
+        let template = make_template(&body, &shaped, GarmentType::Skirt).unwrap();
+        let source = GarmentWeights {
+            field: &field,
+            hanging: Hanging::of(&template, &field, shaped.pelvis()),
+        };
+        assert!(source.hanging.is_some());
+        for i in 0..200 {
+            let t = i as f32 / 200.0;
+            let p = [2.0 * t - 1.0, 1.6 - 3.0 * t, 0.4 * (7.0 * t).sin()];
+            let (with, _) = source.weights_and_gradient(p);
+            let alone = source.weights_at(p);
+            for j in 0..NUM_JOINTS {
+                assert!(
+                    (with[j] - alone[j]).abs() < 1e-6,
+                    "point {p:?} joint {j}: {} vs {}",
+                    with[j],
+                    alone[j]
+                );
+            }
+        }
+    }
 
     #[test]
     fn a_skirt_hem_hangs_from_the_pelvis_and_a_shirt_reads_the_field() {

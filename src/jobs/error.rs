@@ -39,6 +39,7 @@ impl RunError {
             RunError::Recon(ReconError::Body(_)) => "job-body-model",
             RunError::Recon(ReconError::Template(_)) => "job-template",
             RunError::Recon(ReconError::Surface { .. }) => "job-surface",
+            RunError::Recon(ReconError::Dynamics(_)) => "job-dynamics",
             RunError::Recon(ReconError::Cancelled) => "job-cancelled",
             RunError::Artifacts(_) | RunError::Store(_) => "job-artifacts",
             RunError::Pool { .. } | RunError::Panicked => "job-internal",

@@ -54,6 +54,7 @@ impl Jobs {
                 preset: request.preset,
                 template_only: false,
                 sizes: None,
+                dynamics_sizes: None,
             },
             threads: job.threads.max(1),
             limits: self.config.capture_limits,

@@ -4,6 +4,7 @@
 pub mod artifacts;
 pub mod curves;
 pub mod curves2d;
+pub mod dynamics;
 pub mod evaluate;
 pub mod ops;
 pub mod pipeline;

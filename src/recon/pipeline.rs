@@ -14,6 +14,7 @@ use super::report::Report;
 use super::runner::{RunContext, Runner, StageInfo};
 use super::stages::curves::Curves;
 use super::stages::curves2d::Curves2d;
+use super::stages::dynamics::{Dynamics, Moved};
 use super::stages::evaluate::Evaluate;
 use super::stages::pose::Pose;
 use super::stages::register::{Register, Registered};
@@ -39,6 +40,9 @@ pub struct ReconOptions {
     /// The surface stages' sizes instead of the preset's (tests and benchmarks; never from a request).
     #[serde(skip)]
     pub sizes: Option<super::surface::SurfaceOptions>,
+    /// The dynamics stage's sizes instead of the preset's (tests and benchmarks; never from a request).
+    #[serde(skip)]
+    pub dynamics_sizes: Option<super::dynamics::DynamicsOptions>,
 }
 
 impl ReconOptions {
@@ -48,6 +52,13 @@ impl ReconOptions {
             return None;
         }
         self.sizes.or_else(|| self.preset.surface())
+    }
+
+    /// The dynamics stage's sizes (`None`: every frame is the registered mesh skinned to the captured
+    /// pose). It needs the surface stages' registered meshes.
+    pub fn dynamics(&self) -> Option<super::dynamics::DynamicsOptions> {
+        self.surface()?;
+        self.dynamics_sizes.or_else(|| self.preset.dynamics())
     }
 }
 
@@ -68,6 +79,9 @@ pub enum ReconError {
     /// A garment's implicit surface could not be built or registered (a degenerate mesh or fit).
     #[error("surface of {garment}: {message}")]
     Surface { garment: GarmentType, message: String },
+    /// The per-frame motion could not be fitted (a degenerate frame).
+    #[error("dynamics: {0}")]
+    Dynamics(String),
     #[error("cancelled")]
     Cancelled,
 }
@@ -99,6 +113,9 @@ pub fn stages(options: &ReconOptions) -> Vec<&'static dyn StageInfo> {
     let mut list: Vec<&'static dyn StageInfo> = vec![&Templates, &Curves2d, &Curves];
     if options.surface().is_some() {
         list.extend([&Surface as &dyn StageInfo, &Register]);
+    }
+    if options.dynamics().is_some() {
+        list.push(&Dynamics);
     }
     list.extend([&Pose as &dyn StageInfo, &Evaluate]);
     list
@@ -138,9 +155,14 @@ pub fn run(
             weights: prepared.weights.clone(),
         }
     };
-    let posed = runner.run(&Pose, &(&prepared, &fitted, &registered))?;
+    let moved = if options.dynamics().is_some() {
+        runner.run(&Dynamics, &(&prepared, &observed, &registered))?
+    } else {
+        Moved { motions: None }
+    };
+    let posed = runner.run(&Pose, &(&prepared, &fitted, &registered, &moved))?;
     let iou = runner.run(&Evaluate, &&posed)?;
-    let report = Report::new(
+    let mut report = Report::new(
         capture,
         &posed.sequence,
         options,
@@ -149,6 +171,11 @@ pub fn run(
         fitted.reports,
         fitted.solves,
     );
+    let refined = options.dynamics().is_some_and(|d| d.refine_pose);
+    report.refined_poses = moved
+        .motions
+        .filter(|_| refined)
+        .map(|m| refined_poses(capture, &m));
     Ok(ReconResult {
         sequence: posed.sequence,
         templates: registered.templates,
@@ -156,6 +183,32 @@ pub fn run(
         curve_tracks: posed.curve_tracks,
         report,
     })
+}
+
+/// The refined poses as report.json lists them, with their change from the capture's.
+fn refined_poses(capture: &Capture, motions: &super::dynamics::Motions) -> Vec<super::report::RefinedPose> {
+    capture
+        .frames
+        .iter()
+        .zip(&motions.poses)
+        .map(|(f, (pose, trans))| {
+            let rms = |a: &[f32], b: &[f32]| {
+                (a.iter()
+                    .zip(b)
+                    .map(|(x, y)| ((x - y) as f64).powi(2))
+                    .sum::<f64>()
+                    / a.len().max(1) as f64)
+                    .sqrt()
+            };
+            super::report::RefinedPose {
+                frame: f.index,
+                pose: pose.to_vec(),
+                trans: *trans,
+                pose_change_deg: rms(pose, &f.pose).to_degrees(),
+                trans_change_m: rms(trans, &f.trans),
+            }
+        })
+        .collect()
 }
 
 /// The garments to reconstruct, checked as an outfit, with a warning when the body model is not the one

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::curves::fit::FitOptions;
+use super::dynamics::DynamicsOptions;
 use super::surface::SurfaceOptions;
 use super::surface::consistency::ConsistencyOptions;
 use super::surface::igr::IgrOptions;
@@ -77,6 +78,22 @@ impl Preset {
         })
     }
 
+    /// The dynamics stage's sizes (per-frame deformation and pose refinement); `None` poses the
+    /// registered meshes by skinning alone.
+    pub fn dynamics(self) -> Option<DynamicsOptions> {
+        // `recmv demo` with 150 iterations: the top's CD 0.442 -> 0.404 cm and the pants' 0.460 -> 0.451
+        // against the same run without the stage, and 64 s of a 186 s run; 100 keep the demo under 3 minutes.
+        let iterations = match self {
+            Preset::Preview => return None,
+            Preset::Standard => 100,
+            Preset::High => 300,
+        };
+        Some(DynamicsOptions {
+            iterations,
+            ..DynamicsOptions::default()
+        })
+    }
+
     /// Evaluate mask IoU on every k-th frame.
     pub fn report_stride(self) -> usize {
         match self {
@@ -106,13 +123,16 @@ impl std::str::FromStr for Preset {
 /// rotate and walk motions before the surface stages existed, standard as the mean of rotate and walk with
 /// them, high on rotate. Preview does not run the surface stages; a stage not listed weighs as little as the
 /// least listed one.
-const STAGE_SHARES: [(&str, [f64; 3]); 7] = [
+const STAGE_SHARES: [(&str, [f64; 3]); 8] = [
     // (stage, [preview, standard, high])
     ("templates", [0.098, 0.0027, 0.0020]),
     ("curves2d", [0.031, 0.0013, 0.0009]),
     ("curves", [0.848, 0.029, 0.016]),
     ("surface", [0.011, 0.757, 0.870]),
     ("register", [0.011, 0.207, 0.109]),
+    // Against surface's share: 64 s of dynamics (150 iterations, 12k vertices) to 80 s of surface in one
+    // demo run, scaled to each preset's iterations and (high) twice the vertices; not measured under high.
+    ("dynamics", [0.011, 0.40, 0.50]),
     ("pose", [0.012, 0.0010, 0.0004]),
     ("report", [0.011, 0.0020, 0.0016]),
 ];

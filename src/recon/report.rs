@@ -45,6 +45,20 @@ pub struct Report {
     /// Per fitted curve: keyframes it was seen in, and its reprojection error (px) after each stage.
     pub curves: Vec<CurveReport>,
     pub stages: Vec<StageTiming>,
+    /// Each frame's SMPL pose and translation as the dynamics stage refined them and every output frame
+    /// is posed with; absent when no pose was refined.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refined_poses: Option<Vec<RefinedPose>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RefinedPose {
+    pub frame: usize,
+    pub pose: Vec<f32>,
+    pub trans: [f32; 3],
+    /// Root-mean-square change of the pose's axis-angle numbers, degrees, and of the translation, metres.
+    pub pose_change_deg: f64,
+    pub trans_change_m: f64,
 }
 
 impl Report {
@@ -79,6 +93,10 @@ impl Report {
         Report {
             method: if curves.is_empty() {
                 "template baseline (skinned templates)".into()
+            } else if options.dynamics().is_some() {
+                "implicit garment surfaces with per-frame deformation (REC-MV curves, mask-guided SDFs, \
+                 registered templates, a non-rigid field fitted to every frame)"
+                    .into()
             } else if options.surface().is_some() {
                 "implicit garment surfaces (REC-MV curves, mask-guided SDFs, registered templates)".into()
             } else {
@@ -90,6 +108,7 @@ impl Report {
             garments,
             curves,
             stages,
+            refined_poses: None,
         }
     }
 }

@@ -352,6 +352,7 @@ mod tests {
             preset: Preset::Standard,
             template_only: false,
             sizes: None,
+            dynamics_sizes: None,
         };
         // The second stage reports a fraction that goes back (a new phase starting from 0).
         let a = Doubler::new("a", 1.0, &[0.5]);
@@ -385,6 +386,7 @@ mod tests {
             preset: Preset::Preview,
             template_only: false,
             sizes: None,
+            dynamics_sizes: None,
         };
         let a = Doubler::new("a", 1.0, &[]);
         let store = MemoryCheckpoints::default();

@@ -126,7 +126,7 @@ pub fn curves_from_templates(templates: &[Template]) -> Vec<Curve3d> {
 }
 
 /// Densely sampled targets of one curve in one frame.
-fn targets(polylines: &[Vec<[f32; 2]>]) -> Vec<[f64; 2]> {
+pub(crate) fn targets(polylines: &[Vec<[f32; 2]>]) -> Vec<[f64; 2]> {
     let mut out = Vec::new();
     for line in polylines {
         for w in line.windows(2) {

@@ -3,6 +3,7 @@
 
 pub mod curves;
 pub mod curves2d;
+pub mod dynamics;
 pub mod evaluate;
 pub mod pose;
 pub mod register;

@@ -1,19 +1,24 @@
 //! Stage `pose`: every garment (and the body, for the report's occlusion) skinned to each frame's SMPL
-//! parameters; each fitted feature curve is read off the posed meshes, where their boundary loops are.
+//! parameters, displaced first by the frame's non-rigid offsets and posed with the refined parameters when
+//! the dynamics stage ran; each fitted feature curve is read off the posed meshes, at their boundary loops.
 
 use rayon::prelude::*;
 
 use super::super::curves::stage::{CurveTrack, curve_tracks};
+use super::super::dynamics::fit::pose_moved;
 use super::super::pipeline::ReconError;
 use super::super::report::{GarmentView, frame_ious};
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::curves::Fitted;
+use super::dynamics::Moved;
 use super::register::Registered;
 use super::templates::Prepared;
+use crate::body::WeightSource;
 use crate::body::{BodyModel, NUM_JOINTS, ShapedBody};
 use crate::capture::{Capture, Frame};
 use crate::export::{GarmentTrack, Sequence};
-use crate::garment::Template;
+use crate::garment::{GarmentWeights, Hanging, Template};
+use crate::geometry::Mesh;
 
 pub struct Pose;
 
@@ -45,6 +50,18 @@ pub fn pose_frame(
         .map(|(t, w)| skin.apply_all(&t.mesh.vertices, w))
         .collect();
     (garments, skin.apply_all(&shaped.vertices, &body.weights))
+}
+
+/// Each garment's skinning weights as a function of the canonical point (the field, leaning to the pelvis
+/// down a hanging skirt's or dress's tube): what displaced points are weighted by.
+pub fn weight_sources<'a>(prepared: &'a Prepared, templates: &[Template]) -> Vec<GarmentWeights<'a>> {
+    templates
+        .iter()
+        .map(|t| GarmentWeights {
+            field: &prepared.field,
+            hanging: Hanging::of(t, &prepared.field, prepared.shaped.pelvis()),
+        })
+        .collect()
 }
 
 /// Mean mask IoU per garment over `frames` of `capture`, the garments posed with their weights.
@@ -80,25 +97,41 @@ impl StageInfo for Pose {
 }
 
 impl Stage for Pose {
-    type Input<'i> = (&'i Prepared, &'i Fitted, &'i Registered);
+    type Input<'i> = (&'i Prepared, &'i Fitted, &'i Registered, &'i Moved);
     type Output = Posed;
     const CHECKPOINT_VERSION: Option<u32> = None;
 
     fn run(
         &self,
         cx: &StageCx,
-        &(prepared, fitted, garments): &Self::Input<'_>,
+        &(prepared, fitted, garments, moved): &Self::Input<'_>,
     ) -> Result<Posed, ReconError> {
         let (capture, body) = (cx.run.capture, cx.run.body);
         let frames = capture.frames.len();
         let mut per_frame: Vec<Vec<Positions>> = Vec::with_capacity(frames);
         let mut bodies = Vec::with_capacity(frames);
+        let sources = weight_sources(prepared, &garments.templates);
+        let moving: Vec<(&Mesh, &dyn WeightSource)> = garments
+            .templates
+            .iter()
+            .zip(&sources)
+            .map(|(t, w)| (&t.mesh, w as &dyn WeightSource))
+            .collect();
         for start in (0..frames).step_by(CHUNK) {
             cx.check_cancel()?;
             let end = (start + CHUNK).min(frames);
-            let posed: Vec<(Vec<Positions>, Positions)> = capture.frames[start..end]
-                .par_iter()
-                .map(|f| pose_frame(body, &prepared.shaped, &garments.templates, &garments.weights, f))
+            let posed: Vec<(Vec<Positions>, Positions)> = (start..end)
+                .into_par_iter()
+                .map(|t| match &moved.motions {
+                    Some(m) => pose_moved(body, &prepared.shaped, &moving, m, t),
+                    None => pose_frame(
+                        body,
+                        &prepared.shaped,
+                        &garments.templates,
+                        &garments.weights,
+                        &capture.frames[t],
+                    ),
+                })
                 .collect();
             for (g, b) in posed {
                 per_frame.push(g);

@@ -109,7 +109,7 @@ pub fn fit(
 }
 
 /// Cosine decay to a tenth of the starting rate: a large rate finds the shape, a small one its detail.
-pub(super) fn cosine_rate(start: f64, step: usize, steps: usize) -> f64 {
+pub(crate) fn cosine_rate(start: f64, step: usize, steps: usize) -> f64 {
     let t = step as f64 / steps.max(1) as f64;
     start * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
 }

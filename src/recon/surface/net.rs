@@ -95,7 +95,7 @@ pub struct SdfWeights {
 }
 
 /// Standard normal samples (Box-Muller) from a seeded stream, so initialization is reproducible.
-fn normals(rng: &mut SplitMix64, n: usize, std: f32) -> Vec<f32> {
+pub(crate) fn normals(rng: &mut SplitMix64, n: usize, std: f32) -> Vec<f32> {
     (0..n)
         .map(|_| {
             let (u1, u2) = (rng.next_f64().max(1e-300), rng.next_f64());

@@ -6,7 +6,8 @@ use rayon::prelude::*;
 use super::consistency::Views;
 use crate::body::{BodyModel, NUM_JOINTS, ShapedBody, SkinningTransforms};
 use crate::camera::Camera;
-use crate::capture::Capture;
+use crate::capture::{BodyPart, Capture};
+use crate::garment::GarmentType;
 use crate::garment::Template;
 use crate::geometry::PointGrid;
 use crate::recon::report::garment_mask;
@@ -113,6 +114,38 @@ impl CaptureViews {
                 .collect(),
         }
     }
+}
+
+/// Per frame the person's pixels that none of `garments` carries (face, hair, bare limbs, shoes and any
+/// garment not reconstructed), at the working size and dilated as the garment targets are: what the posed
+/// body's own silhouette should cover where the garments do not hide it.
+pub fn body_targets(
+    capture: &Capture,
+    frames: &[usize],
+    garments: &[GarmentType],
+    working_side: usize,
+) -> Vec<Vec<bool>> {
+    let f = factor(capture.image_size, working_side);
+    let (width, height) = (capture.image_size[0] as usize, capture.image_size[1] as usize);
+    let background = capture.scheme.label_of(BodyPart::Background);
+    let clothed: Vec<u8> = garments
+        .iter()
+        .flat_map(|&g| capture.scheme.garment_labels(g))
+        .collect();
+    frames
+        .iter()
+        .filter_map(|&k| capture.frames.get(k))
+        .map(|frame| {
+            let full: Vec<bool> = frame
+                .parsing
+                .as_raw()
+                .iter()
+                .map(|l| Some(*l) != background && !clothed.contains(l))
+                .collect();
+            let (small, w, h) = downsample(&full, width, height, f);
+            dilate(&small, w, h, DILATION).unwrap_or(small)
+        })
+        .collect()
 }
 
 impl Views for CaptureViews {

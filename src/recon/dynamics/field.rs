@@ -1,0 +1,248 @@
+//! What the dynamics stage optimizes, as one burn module: the non-rigid deformation network shared by the
+//! garments, each garment's latent code per frame, and each frame's pose and translation corrections.
+//!
+//! The network reads a canonical point (positional encoding, in a unit box around all garments) with a
+//! garment's code for a frame and returns an offset in metres; its last layer starts near zero (REC-MV's
+//! N(0, 1e-3)), so the optimization starts from the skinned registered meshes.
+
+use burn::module::Param;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use burn::tensor::activation::relu;
+
+use crate::body::POSE_LEN;
+use crate::metrics::SplitMix64;
+use crate::recon::surface::net::{Dense, ENCODED, Normalization, encode, normals};
+
+/// Sizes of the deformation network and its codes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FieldConfig {
+    pub width: usize,
+    pub hidden_layers: usize,
+    pub code_size: usize,
+}
+
+impl Default for FieldConfig {
+    fn default() -> Self {
+        // Width 64 took the loop 97 -> 68 s on a top and pants (20 frames, 256 px) at about the same CD
+        // (pants 0.392 -> 0.431 cm, top 0.368 -> 0.348).
+        Self {
+            width: 64,
+            hidden_layers: 3,
+            code_size: 32,
+        }
+    }
+}
+
+/// Offsets the network's output is scaled by, metres: a unit of output is a few centimetres, the size of
+/// the motion it models, so Adam's steps mean the same for the network as for the codes.
+pub const OFFSET_SCALE: f32 = 0.05;
+/// Radians of pose correction per unit of its parameter: a step of the shared rate moves a joint by a
+/// quarter of a degree, so a few visits of a frame can undo a capture's degree-sized pose error.
+pub const POSE_SCALE: f32 = 4.0;
+/// Joints whose captured rotation is kept: ankles, feet, head, wrists and hands. No garment reaches far
+/// past them, and the body's silhouette there is hair, shoes and fingers, which the body mesh does not
+/// have: at noise 0 (exact poses) they drifted 1.5-2.3 degrees where the other joints drifted 0.5-1.
+pub const FIXED_JOINTS: [usize; 9] = [7, 8, 10, 11, 15, 20, 21, 22, 23];
+/// Metres of translation correction per unit of its parameter.
+pub const TRANS_SCALE: f32 = 2.0;
+
+#[derive(Module, Debug)]
+pub struct Motion {
+    pub hidden: Vec<Dense>,
+    pub output: Dense,
+    /// `[garments * frames, code_size]`, garment-major.
+    pub codes: Param<Tensor<2>>,
+    /// Coefficients `[k, 72]` and `[k, 3]` of the pose and translation corrections on the lowest `k` DCT
+    /// frequencies over the frames, in units of `POSE_SCALE` and `TRANS_SCALE`: corrections smooth in
+    /// time by construction, which every batch moves together. One parameter per frame, visited a few
+    /// frames at a time by Adam, left the refined motion jittering (accelerations 1.8 -> 3.3 cm/frame²).
+    pub pose: Param<Tensor<2>>,
+    pub trans: Param<Tensor<2>>,
+    pub frames: usize,
+}
+
+/// DCT frequencies the pose corrections span over `frames`: a sixth of them (REC-MV's smoothness keeps
+/// the lowest third of each 30-frame window), at least four.
+pub fn correction_frequencies(frames: usize) -> usize {
+    (frames / 6).max(4).min(frames.max(1))
+}
+
+/// The orthonormal DCT-II basis `[count, frames]`: row k is `cos(pi k (t + 1/2) / frames)`, scaled.
+pub fn dct_basis(count: usize, frames: usize) -> Vec<f32> {
+    let n = frames.max(1) as f64;
+    let mut out = Vec::with_capacity(count * frames);
+    for k in 0..count {
+        let scale = if k == 0 {
+            (1.0 / n).sqrt()
+        } else {
+            (2.0 / n).sqrt()
+        };
+        for t in 0..frames {
+            out.push((scale * (std::f64::consts::PI * k as f64 * (t as f64 + 0.5) / n).cos()) as f32);
+        }
+    }
+    out
+}
+
+fn param(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Param<Tensor<2>> {
+    Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
+}
+
+fn dense(rng: &mut SplitMix64, shape: [usize; 2], std: f32, device: &Device) -> Dense {
+    Dense {
+        weight: param(normals(rng, shape[0] * shape[1], std), shape, device),
+        bias: Param::from_tensor(Tensor::zeros([shape[1]], device)),
+    }
+}
+
+/// Codes of `garments` over `frames`, temporally smooth as REC-MV starts them: random coefficients on the
+/// lowest fifth of the DCT frequencies only.
+fn smooth_codes(rng: &mut SplitMix64, garments: usize, frames: usize, size: usize) -> Vec<f32> {
+    let low = (frames / 5).max(1);
+    let basis = dct_basis(low, frames);
+    let mut out = vec![0.0f32; garments * frames * size];
+    for g in 0..garments {
+        let coefficients = normals(rng, low * size, 0.1);
+        for t in 0..frames {
+            for c in 0..size {
+                out[(g * frames + t) * size + c] = (0..low)
+                    .map(|k| coefficients[k * size + c] * basis[k * frames + t])
+                    .sum();
+            }
+        }
+    }
+    out
+}
+
+impl Motion {
+    pub fn new(config: &FieldConfig, garments: usize, frames: usize, seed: u64, device: &Device) -> Self {
+        let mut rng = SplitMix64::new(seed);
+        let w = config.width;
+        let hidden = (0..config.hidden_layers)
+            .map(|layer| {
+                let inputs = if layer == 0 { ENCODED + config.code_size } else { w };
+                dense(&mut rng, [inputs, w], (2.0 / inputs as f32).sqrt(), device)
+            })
+            .collect();
+        let output = dense(&mut rng, [w, 3], 1e-3, device);
+        let codes = smooth_codes(&mut rng, garments, frames, config.code_size);
+        Self {
+            hidden,
+            output,
+            codes: param(codes, [garments * frames, config.code_size], device),
+            pose: Param::from_tensor(Tensor::zeros([correction_frequencies(frames), POSE_LEN], device)),
+            trans: Param::from_tensor(Tensor::zeros([correction_frequencies(frames), 3], device)),
+            frames,
+        }
+    }
+
+    /// Offsets in metres `[n, 3]` of canonical `points` (encoded in `box_`) for one garment and frame.
+    pub fn offsets(&self, points: &[[f32; 3]], box_: &Normalization, code_row: usize) -> Tensor<2> {
+        let device = self.codes.val().device();
+        let unit: Vec<[f32; 3]> = points.iter().map(|&p| box_.to_unit(p)).collect();
+        let encoded = Tensor::<2>::from_data(
+            TensorData::new(encode(&unit, false), [points.len(), ENCODED]),
+            &device,
+        );
+        let code = self.codes.val().narrow(0, code_row, 1);
+        let first = &self.hidden[0];
+        let w = first.weight.val();
+        let [inputs, _] = w.dims();
+        let point_part = encoded.matmul(w.clone().narrow(0, 0, ENCODED));
+        let code_part =
+            code.matmul(w.narrow(0, ENCODED, inputs - ENCODED)) + first.bias.val().unsqueeze::<2>();
+        let mut y = relu(point_part + code_part);
+        for layer in &self.hidden[1..] {
+            y = relu(y.matmul(layer.weight.val()) + layer.bias.val().unsqueeze::<2>());
+        }
+        (y.matmul(self.output.weight.val()) + self.output.bias.val().unsqueeze::<2>())
+            .mul_scalar(OFFSET_SCALE)
+    }
+
+    /// Pose and translation corrections of frames `[start, start + count)`, in radians and metres; the
+    /// joints in `FIXED_JOINTS` get none.
+    pub fn corrections(&self, start: usize, count: usize) -> (Tensor<2>, Tensor<2>) {
+        let device = self.pose.val().device();
+        let free: Vec<f32> = (0..POSE_LEN)
+            .map(|k| {
+                if FIXED_JOINTS.contains(&(k / 3)) {
+                    0.0
+                } else {
+                    POSE_SCALE
+                }
+            })
+            .collect();
+        let free = Tensor::<2>::from_data(TensorData::new(free, [1, POSE_LEN]), &device);
+        let k = correction_frequencies(self.frames);
+        let basis = dct_basis(k, self.frames);
+        let rows: Vec<f32> = (start..start + count)
+            .flat_map(|t| {
+                (0..k)
+                    .map(|j| basis.get(j * self.frames + t).copied().unwrap_or(0.0))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let rows = Tensor::<2>::from_data(TensorData::new(rows, [count, k]), &device);
+        (
+            rows.clone().matmul(self.pose.val()) * free,
+            rows.matmul(self.trans.val()).mul_scalar(TRANS_SCALE),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The basis is orthonormal: B B^T is the identity.
+    #[test]
+    fn the_dct_basis_is_orthonormal() {
+        let (k, n) = (7, 30);
+        let b = dct_basis(k, n);
+        for i in 0..k {
+            for j in 0..k {
+                let d: f32 = (0..n).map(|t| b[i * n + t] * b[j * n + t]).sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((d - want).abs() < 1e-5, "({i}, {j}): {d}");
+            }
+        }
+    }
+
+    /// Fresh codes carry no frequency above the lowest fifth, and a fresh network moves points by less
+    /// than a millimetre.
+    #[test]
+    fn fresh_codes_are_smooth_and_fresh_offsets_small() {
+        let device = Device::flex();
+        let frames = 40;
+        let motion = Motion::new(&FieldConfig::default(), 2, frames, 3, &device);
+        let codes = motion.codes.val().into_data().try_to_vec::<f32>().unwrap();
+        let size = FieldConfig::default().code_size;
+        let basis = dct_basis(frames, frames);
+        for g in 0..2 {
+            for c in 0..size {
+                for k in frames / 5..frames {
+                    let coefficient: f32 = (0..frames)
+                        .map(|t| basis[k * frames + t] * codes[(g * frames + t) * size + c])
+                        .sum();
+                    assert!(
+                        coefficient.abs() < 1e-5,
+                        "garment {g} channel {c} frequency {k}: {coefficient}"
+                    );
+                }
+            }
+        }
+        let box_ = Normalization {
+            center: [0.0; 3],
+            scale: 1.0,
+        };
+        let points: Vec<[f32; 3]> = (0..50).map(|i| [0.02 * i as f32 - 0.5, 0.1, -0.2]).collect();
+        let offsets = motion
+            .offsets(&points, &box_, 41)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let largest = offsets.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        assert!(largest < 1e-3, "largest fresh offset {largest} m");
+    }
+}
