@@ -520,10 +520,25 @@ impl<'a> LoopContext<'a> {
             );
             total = total + (world * g).sum();
         }
+        total + self.regularizers(&offsets, (&rest, &displaced), &sample, &edge_rows)
+    }
+
+    /// Deformation consistency (Geman-McClure of |D|²) on the `sample` rows and rigidity (edge strain of
+    /// the displaced mesh) on the `edges` rows of one tracked evaluation.
+    fn regularizers(
+        &self,
+        offsets: &Tensor<2>,
+        (rest, displaced): (&Tensor<2>, &Tensor<2>),
+        sample: &[u32],
+        edges: &[[u32; 2]],
+    ) -> Tensor<1> {
+        let o = self.options;
+        let mut total = Tensor::<1>::zeros([1], &self.device);
         let c2 = o.offset_scale * o.offset_scale;
         if !sample.is_empty() {
             let x = offsets
-                .select(0, self.index(&sample))
+                .clone()
+                .select(0, self.index(sample))
                 .powi_scalar(2)
                 .sum_dim(1)
                 .div_scalar(c2);
@@ -532,17 +547,17 @@ impl<'a> LoopContext<'a> {
                     .mean()
                     .mul_scalar(o.offset_weight);
         }
-        if !edge_rows.is_empty() && o.rigidity_weight > 0.0 {
+        if !edges.is_empty() && o.rigidity_weight > 0.0 {
             let (a, b) = (
-                self.index(&edge_rows.iter().map(|e| e[0]).collect::<Vec<_>>()),
-                self.index(&edge_rows.iter().map(|e| e[1]).collect::<Vec<_>>()),
+                self.index(&edges.iter().map(|e| e[0]).collect::<Vec<_>>()),
+                self.index(&edges.iter().map(|e| e[1]).collect::<Vec<_>>()),
             );
             let length2 = |p: &Tensor<2>| {
                 (p.clone().select(0, a.clone()) - p.clone().select(0, b.clone()))
                     .powi_scalar(2)
                     .sum_dim(1)
             };
-            let strain = (length2(&displaced) / length2(&rest).add_scalar(1e-12))
+            let strain = (length2(displaced) / length2(rest).add_scalar(1e-12))
                 .sub_scalar(1.0)
                 .powi_scalar(2)
                 .mean();
