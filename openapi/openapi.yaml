@@ -1001,6 +1001,7 @@ components:
         data:
           type: object
           description: |
+            started {attempt, threads, worker (the host's lease owner name)};
             stage_started {stage, progress}; stage_finished {stage, seconds, progress};
             progress {stage, fraction, progress, losses: {name: value}}; warning {message};
             artifact {name, bytes, content_type, url}; retry {message, attempt, error};

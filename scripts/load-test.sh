@@ -2,25 +2,42 @@
 # Load test on this machine: with one job running on a 1-thread budget, wrk hammers GET /v1/jobs/{id}
 # while 100 SSE subscribers follow the job's events; then every subscriber's stream is checked against
 # the full event log. Targets: >= 2000 requests/s, p99 < 50 ms, all 100 subscribers get every event.
-# Needs: wrk (apt-get install -y wrk), curl, python3. Loopback only; bounded in time.
-# Usage: scripts/load-test.sh   (env: FRAMES=1500 DURATION=20s CONNECTIONS=32 SUBSCRIBERS=100)
+# STORES picks the stores, measured one after the other in one sitting: `sqlite` is one `recmv serve`
+# (role all) on SQLite; `postgres` is an API process (`--role api`) and a worker process (`--role worker`)
+# on PostgreSQL (a schema of its own in $PG_URL, dropped after), wrk and the subscribers on the API process
+# and the job on the worker, its events reaching the API by LISTEN/NOTIFY.
+# Needs: wrk (apt-get install -y wrk), curl, python3, psql for postgres. Loopback only; bounded in time.
+# Usage: scripts/load-test.sh   (env: STORES="sqlite postgres" PG_URL=postgres://postgres@127.0.0.1:5432/test
+#        FRAMES=1500 DURATION=20s CONNECTIONS=32 SUBSCRIBERS=100 BIN=target/release/recmv)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+STORES=${STORES:-sqlite postgres}
+PG_URL=${PG_URL:-postgres://postgres@127.0.0.1:5432/test}
 FRAMES=${FRAMES:-1500}
 DURATION=${DURATION:-20s}
 CONNECTIONS=${CONNECTIONS:-32}
 SUBSCRIBERS=${SUBSCRIBERS:-100}
 command -v wrk > /dev/null || { echo "wrk is missing: apt-get install -y wrk"; exit 1; }
 
-nice cargo build --release --bin recmv
-BIN=target/release/recmv
+# BIN=path measures that binary instead of building the release one.
+if [ -z "${BIN:-}" ]; then
+    nice cargo build --release --bin recmv
+    BIN=target/release/recmv
+fi
 WORK=$(mktemp -d)
-SERVER_PID=
+SERVER_PIDS=()
 SUB_PIDS=()
-cleanup() {
+SCHEMAS=()
+stop_servers() {
     for p in "${SUB_PIDS[@]}"; do kill "$p" 2>/dev/null || true; done
-    if [ -n "$SERVER_PID" ]; then kill "$SERVER_PID" 2>/dev/null || true; wait "$SERVER_PID" 2>/dev/null || true; fi
+    SUB_PIDS=()
+    for p in "${SERVER_PIDS[@]}"; do kill "$p" 2>/dev/null || true; wait "$p" 2>/dev/null || true; done
+    SERVER_PIDS=()
+}
+cleanup() {
+    stop_servers
+    for s in "${SCHEMAS[@]}"; do psql -q "$PG_URL" -c "DROP SCHEMA IF EXISTS $s CASCADE" || true; done
     rm -rf "$WORK"
 }
 trap cleanup EXIT
@@ -58,55 +75,95 @@ with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         "frames": frames}))
 PY
 
-# One job at a time on one thread: the job's budget is what the issue measures against.
-RUST_LOG=warn "$BIN" serve --bind 127.0.0.1:0 --data-dir "$WORK/var" --database-url "sqlite://$WORK/var/recmv.db" \
-    --workers 1 --total-threads 1 --max-concurrent-requests 4096 > "$WORK/stdout" 2> "$WORK/stderr" &
-SERVER_PID=$!
-BASE=
-for _ in $(seq 1 100); do
-    BASE=$(sed -n 's/^recmv listening on //p' "$WORK/stdout")
-    [ -n "$BASE" ] && break
-    sleep 0.1
-done
-[ -n "$BASE" ] || { echo "server did not start"; cat "$WORK/stderr"; exit 1; }
+# Starts `recmv serve ARGS...` with its output in $WORK/NAME.*; sets STARTED to the address it listens on.
+# Not in a $(...) subshell, so that SERVER_PIDS keeps the process for the cleanup.
+start_server() {
+    local name=$1
+    shift
+    RUST_LOG=warn "$BIN" serve --bind 127.0.0.1:0 --max-concurrent-requests 4096 "$@" \
+        > "$WORK/$name.stdout" 2> "$WORK/$name.stderr" &
+    SERVER_PIDS+=($!)
+    local base=
+    for _ in $(seq 1 100); do
+        base=$(sed -n 's/^recmv listening on //p' "$WORK/$name.stdout")
+        [ -n "$base" ] && break
+        sleep 0.1
+    done
+    [ -n "$base" ] || { echo "$name did not start" >&2; cat "$WORK/$name.stderr" >&2; exit 1; }
+    STARTED=$base
+}
 
-CAP=$(curl -sf -X POST -H 'content-type: application/zip' --data-binary @"$WORK/capture.zip" "$BASE/v1/captures" |
-    python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-JOB=$(curl -sf -X POST -H 'content-type: application/json' \
-    -d "{\"capture_id\":\"$CAP\",\"preset\":\"high\",\"threads\":1}" "$BASE/v1/jobs" |
-    python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
-status() { curl -sf "$BASE/v1/jobs/$JOB" | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])'; }
-for _ in $(seq 1 100); do [ "$(status)" = running ] && break; sleep 0.1; done
-echo "capture $CAP ($FRAMES frames), job $JOB: $(status)"
-
-for i in $(seq 1 "$SUBSCRIBERS"); do
-    curl -sN --max-time 600 "$BASE/v1/jobs/$JOB/events" > "$WORK/sse-$i.txt" &
-    SUB_PIDS+=($!)
-done
-sleep 1
-
-wrk -t2 -c"$CONNECTIONS" -d"$DURATION" --latency "$BASE/v1/jobs/$JOB" | tee "$WORK/wrk.txt"
-AFTER=$(status)
-echo "job status when wrk ended: $AFTER"
-
-for _ in $(seq 1 3000); do [ "$(status)" = succeeded ] && break; sleep 0.2; done
-for p in "${SUB_PIDS[@]}"; do wait "$p" || true; done
-SUB_PIDS=()
-curl -sN --max-time 30 "$BASE/v1/jobs/$JOB/events" > "$WORK/sse-all.txt"
-TOTAL=$(grep -c '^id:' "$WORK/sse-all.txt")
-COMPLETE=0
-for i in $(seq 1 "$SUBSCRIBERS"); do
-    if cmp -s <(grep '^id:' "$WORK/sse-$i.txt") <(grep '^id:' "$WORK/sse-all.txt") &&
-        grep -q '^event: terminal' "$WORK/sse-$i.txt"; then
-        COMPLETE=$((COMPLETE + 1))
+# One store's run: prints its RESULT line and answers whether it met the targets.
+run_store() {
+    local store=$1 run="$WORK/$1"
+    mkdir -p "$run"
+    # One job at a time on one thread: the job's budget is what the issue measures against.
+    if [ "$store" = sqlite ]; then
+        start_server sqlite --data-dir "$run/var" --database-url "sqlite://$run/var/recmv.db" \
+            --workers 1 --total-threads 1
+    else
+        local schema="loadtest_$$_$RANDOM"
+        psql -q "$PG_URL" -c "CREATE SCHEMA $schema"
+        SCHEMAS+=("$schema")
+        local sep='?'
+        case "$PG_URL" in *\?*) sep='&' ;; esac
+        local db="$PG_URL${sep}options=-c%20search_path%3D$schema"
+        # Both processes keep their objects in one folder (the object store), their scratch files apart.
+        local objects="file://$run/objects"
+        mkdir -p "$run/objects"
+        start_server worker --role worker --data-dir "$run/worker" --database-url "$db" --object-store "$objects" \
+            --workers 1 --total-threads 1
+        start_server api --role api --data-dir "$run/api" --database-url "$db" --object-store "$objects" \
+            --total-threads 1
     fi
-done
+    BASE=$STARTED
 
-RPS=$(awk '/^Requests\/sec/ {print $2}' "$WORK/wrk.txt")
-P99=$(awk '$1 == "99%" {print $2}' "$WORK/wrk.txt")
-P99_MS=$(python3 -c "import sys; v=sys.argv[1]; print(float(v[:-2]) if v.endswith('ms') else float(v[:-2])/1000 if v.endswith('us') else float(v[:-1])*1000)" "$P99")
-NON2XX=$(awk '/Non-2xx/ {print $NF}' "$WORK/wrk.txt")
-echo "RESULT requests/s=$RPS p99=${P99_MS}ms non2xx=${NON2XX:-0} job_during_load=$AFTER events=$TOTAL subscribers_complete=$COMPLETE/$SUBSCRIBERS"
-python3 -c "import sys; sys.exit(0 if float('$RPS') >= 2000 and $P99_MS < 50 and $COMPLETE == $SUBSCRIBERS and '${NON2XX:-0}' == '0' and '$AFTER' == 'running' else 1)" ||
-    { echo "FAILED the targets"; exit 1; }
+    CAP=$(curl -sf -X POST -H 'content-type: application/zip' --data-binary @"$WORK/capture.zip" "$BASE/v1/captures" |
+        python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+    JOB=$(curl -sf -X POST -H 'content-type: application/json' \
+        -d "{\"capture_id\":\"$CAP\",\"preset\":\"high\",\"threads\":1}" "$BASE/v1/jobs" |
+        python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
+    status() { curl -sf "$BASE/v1/jobs/$JOB" | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])'; }
+    for _ in $(seq 1 100); do [ "$(status)" = running ] && break; sleep 0.1; done
+    echo "$store: capture $CAP ($FRAMES frames), job $JOB: $(status)"
+
+    for i in $(seq 1 "$SUBSCRIBERS"); do
+        curl -sN --max-time 600 "$BASE/v1/jobs/$JOB/events" > "$run/sse-$i.txt" &
+        SUB_PIDS+=($!)
+    done
+    sleep 1
+
+    wrk -t2 -c"$CONNECTIONS" -d"$DURATION" --latency "$BASE/v1/jobs/$JOB" | tee "$run/wrk.txt"
+    AFTER=$(status)
+    echo "$store: job status when wrk ended: $AFTER"
+
+    for _ in $(seq 1 3000); do [ "$(status)" = succeeded ] && break; sleep 0.2; done
+    for p in "${SUB_PIDS[@]}"; do wait "$p" || true; done
+    SUB_PIDS=()
+    curl -sN --max-time 30 "$BASE/v1/jobs/$JOB/events" > "$run/sse-all.txt"
+    TOTAL=$(grep -c '^id:' "$run/sse-all.txt")
+    COMPLETE=0
+    for i in $(seq 1 "$SUBSCRIBERS"); do
+        if cmp -s <(grep '^id:' "$run/sse-$i.txt") <(grep '^id:' "$run/sse-all.txt") &&
+            grep -q '^event: terminal' "$run/sse-$i.txt"; then
+            COMPLETE=$((COMPLETE + 1))
+        fi
+    done
+    stop_servers
+
+    RPS=$(awk '/^Requests\/sec/ {print $2}' "$run/wrk.txt")
+    P99=$(awk '$1 == "99%" {print $2}' "$run/wrk.txt")
+    P99_MS=$(python3 -c "import sys; v=sys.argv[1]; print(float(v[:-2]) if v.endswith('ms') else float(v[:-2])/1000 if v.endswith('us') else float(v[:-1])*1000)" "$P99")
+    NON2XX=$(awk '/Non-2xx/ {print $NF}' "$run/wrk.txt")
+    RESULTS+=("RESULT store=$store requests/s=$RPS p99=${P99_MS}ms non2xx=${NON2XX:-0} job_during_load=$AFTER events=$TOTAL subscribers_complete=$COMPLETE/$SUBSCRIBERS")
+    python3 -c "import sys; sys.exit(0 if float('$RPS') >= 2000 and $P99_MS < 50 and $COMPLETE == $SUBSCRIBERS and '${NON2XX:-0}' == '0' and '$AFTER' == 'running' else 1)"
+}
+
+RESULTS=()
+FAILED=0
+for store in $STORES; do
+    run_store "$store" || FAILED=1
+done
+printf '%s\n' "${RESULTS[@]}"
+[ "$FAILED" = 0 ] || { echo "FAILED the targets"; exit 1; }
 echo "PASSED the targets"

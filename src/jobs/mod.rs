@@ -61,8 +61,14 @@ pub struct JobsConfig {
 /// ordered source and a follower can never skip an event that was announced out of order.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Notice {
-    Events { job_id: String },
-    Deleted { job_id: String },
+    Events {
+        job_id: String,
+    },
+    Deleted {
+        job_id: String,
+    },
+    /// Any job may have new events: announcements from other hosts were lost while reconnecting.
+    Resync,
 }
 
 #[derive(Debug, thiserror::Error)]

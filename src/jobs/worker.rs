@@ -83,7 +83,8 @@ impl Jobs {
             &job.id,
             job.attempt,
             "started",
-            serde_json::json!({ "attempt": job.attempt, "threads": job.threads }),
+            // Which host (its lease owner name) ran the attempt, for whoever reads the log later.
+            serde_json::json!({ "attempt": job.attempt, "threads": job.threads, "worker": self.config.owner }),
         )
         .await;
         let (tx, mut rx) = mpsc::unbounded_channel::<ProgressEvent>();

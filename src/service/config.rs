@@ -17,9 +17,19 @@ pub struct ServeConfig {
     /// Folder for captures, artifacts and checkpoints.
     #[arg(long, env = "RECMV_DATA_DIR", default_value = "./var")]
     pub data_dir: PathBuf,
-    /// SQLite database URL (default: `recmv.db` inside --data-dir).
+    /// Database URL: `sqlite://PATH` (default: `recmv.db` inside --data-dir), or `postgres://...` for a
+    /// queue that API and worker hosts share.
     #[arg(long, env = "RECMV_DATABASE_URL")]
     pub database_url: Option<String>,
+    /// Where captures, artifacts and checkpoints are kept: `file:///ABS/DIR` (default: --data-dir) or
+    /// `s3://BUCKET/PREFIX`, with credentials, region and endpoint from the usual AWS environment variables
+    /// (AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, AWS_REGION, AWS_ENDPOINT, AWS_ALLOW_HTTP, ...).
+    #[arg(long, env = "RECMV_OBJECT_STORE")]
+    pub object_store: Option<String>,
+    /// What this process does: `api` serves the HTTP API from the shared store, `worker` claims and runs
+    /// jobs within its own thread budget (and serves only health, readiness and metrics), `all` both.
+    #[arg(long, env = "RECMV_ROLE", value_enum, default_value_t = Role::All)]
+    pub role: Role,
     /// Jobs that may run at once.
     #[arg(long, env = "RECMV_WORKERS", default_value_t = 2)]
     pub workers: usize,
@@ -104,6 +114,26 @@ pub struct ServeConfig {
     /// can interrupt a job between checkpoints. Never set it in production.
     #[arg(long, env = "RECMV_STAGE_DELAY_MS", default_value_t = 0)]
     pub stage_delay_ms: u64,
+}
+
+/// A process's part in a deployment; API and worker hosts scale apart over a shared database and store.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Role {
+    Api,
+    Worker,
+    All,
+}
+
+impl Role {
+    /// Serves /v1 (uploads, jobs, events, downloads).
+    pub fn serves_api(self) -> bool {
+        matches!(self, Role::Api | Role::All)
+    }
+
+    /// Claims and runs jobs, reaps lost ones, delivers webhooks and sweeps retention.
+    pub fn runs_jobs(self) -> bool {
+        matches!(self, Role::Worker | Role::All)
+    }
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -22,7 +22,8 @@ use crate::store::{EventRecord, JobStore, rfc3339};
 
 /// Events read from the table per query.
 const PAGE: i64 = 500;
-/// A follower also looks at the table this often, for events written by another process.
+/// A follower also looks at the table this often, for events written by another process whose
+/// announcement (in process, or LISTEN/NOTIFY on PostgreSQL) it missed.
 const POLL: Duration = Duration::from_secs(5);
 
 #[derive(Debug, Deserialize)]
@@ -129,6 +130,7 @@ fn events(state: Follower) -> impl Stream<Item = Result<Event, Infallible>> {
             match tokio::time::timeout(POLL, s.rx.recv()).await {
                 Ok(Ok(Notice::Events { job_id })) if job_id == s.job_id => s.read = true,
                 Ok(Ok(Notice::Deleted { job_id })) if job_id == s.job_id => return None,
+                Ok(Ok(Notice::Resync)) => s.read = true,
                 Ok(Ok(_)) => {}
                 // Too far behind to know what was announced: the table knows.
                 Ok(Err(RecvError::Lagged(_))) => s.read = true,

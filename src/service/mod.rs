@@ -35,13 +35,14 @@ use tower_http::trace::TraceLayer;
 
 use crate::body::BodyModel;
 use crate::capture::Limits;
+use crate::jobs::Notice;
 use crate::jobs::metrics::{Histogram, label_value};
 use crate::jobs::webhook::retry::Backoff;
 use crate::jobs::webhook::{ClientError, Deliveries, TargetPolicy, WebhookConfig};
 use crate::jobs::{Jobs, JobsConfig};
-use crate::store::{Blobs, JobStore, SqliteStore, StoreError, WebhookStore};
+use crate::store::{Blobs, JobStore, Signal, SqlStore, StoreError, WebhookStore, scratch_for};
 
-pub use config::{ApiKeys, ConfigError, ServeConfig};
+pub use config::{ApiKeys, ConfigError, Role, ServeConfig};
 pub use error::ApiError;
 use extract::Tenant;
 
@@ -55,6 +56,12 @@ pub enum ServeError {
     #[error("the data folder {path} (--data-dir) is not usable: {source}")]
     DataDir {
         path: String,
+        #[source]
+        source: StoreError,
+    },
+    #[error("the object store {url} (--object-store) is not usable: {source}")]
+    ObjectStore {
+        url: String,
         #[source]
         source: StoreError,
     },
@@ -214,6 +221,10 @@ pub fn router(state: AppState) -> Router {
         .into_iter()
         .map(|g| (g, Router::new()))
         .collect();
+    // A worker host serves only the operations routes: probes and scrapers reach it, clients never do.
+    if !c.role.serves_api() {
+        groups.retain(|(g, _)| *g == Group::Ops);
+    }
     for (_, path, group, handler) in route_table() {
         if let Some((_, r)) = groups.iter_mut().find(|(g, _)| *g == group) {
             *r = std::mem::take(r).route(path, handler);
@@ -363,15 +374,52 @@ async fn method_not_allowed(req: Request) -> ApiError {
 }
 
 /// The configured database, else `recmv.db` in the data folder; a failure names which one.
-async fn open_database(config: &ServeConfig) -> Result<SqliteStore, ServeError> {
+async fn open_database(config: &ServeConfig) -> Result<SqlStore, ServeError> {
     let (what, opened) = match &config.database_url {
-        Some(url) => (format!("{url} (--database-url)"), SqliteStore::open(url).await),
+        Some(url) => (format!("{url} (--database-url)"), SqlStore::open(url).await),
         None => {
             let path = config.data_dir.join("recmv.db");
-            (path.display().to_string(), SqliteStore::open_file(&path).await)
+            (path.display().to_string(), SqlStore::open_file(&path).await)
         }
     };
     opened.map_err(|source| ServeError::Database { what, source })
+}
+
+/// The configured object store, else the data folder; scratch files stay in the local temp folder.
+fn open_objects(config: &ServeConfig) -> Result<Blobs, ServeError> {
+    let Some(url) = &config.object_store else {
+        return Blobs::in_dir(&config.data_dir).map_err(|source| ServeError::DataDir {
+            path: config.data_dir.display().to_string(),
+            source,
+        });
+    };
+    // The S3 client reads its settings as the AWS SDKs do, from AWS_* variables.
+    let aws: Vec<(String, String)> = std::env::vars().filter(|(k, _)| k.starts_with("AWS_")).collect();
+    url::Url::parse(url)
+        .map_err(|_| StoreError::Url(url.clone()))
+        .and_then(|u| Blobs::open(&u, &scratch_for(&config.data_dir), &aws))
+        .map_err(|source| ServeError::ObjectStore {
+            url: url.clone(),
+            source,
+        })
+}
+
+/// Turns what other hosts announce through the database into this host's notices: queued jobs wake its
+/// workers, new events wake its event streams and webhook dispatcher.
+fn relay(jobs: Arc<Jobs>, mut signals: tokio::sync::mpsc::Receiver<Signal>) {
+    tokio::spawn(async move {
+        while let Some(signal) = signals.recv().await {
+            match signal {
+                Signal::Queued { .. } => jobs.wake(),
+                Signal::Events { job_id } => jobs.announce(Notice::Events { job_id }),
+                Signal::Deleted { job_id } => jobs.announce(Notice::Deleted { job_id }),
+                Signal::Reconnected => {
+                    jobs.wake();
+                    jobs.announce(Notice::Resync);
+                }
+            }
+        }
+    });
 }
 
 /// Builds the state: database (migrated), the object store, body model, and the started queue.
@@ -382,11 +430,12 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         what: format!("creating the data folder {}", config.data_dir.display()),
         source,
     })?;
-    let files = Blobs::in_dir(&config.data_dir).map_err(|source| ServeError::DataDir {
-        path: config.data_dir.display().to_string(),
+    let files = open_objects(&config)?;
+    let sql = open_database(&config).await?;
+    let signals = sql.listen().await.map_err(|source| ServeError::Database {
+        what: "listening for other hosts' notifications".into(),
         source,
     })?;
-    let store = open_database(&config).await?;
     let body_path = config.body_model.clone();
     let body = tokio::task::spawn_blocking(move || BodyModel::resolve(body_path.as_deref()))
         .await
@@ -411,9 +460,9 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
         capture_limits: limits,
         owner: format!("{}-{}", std::process::id(), uuid::Uuid::new_v4().simple()),
     };
-    let sqlite = Arc::new(store);
-    let store: Arc<dyn JobStore> = sqlite.clone();
-    let hooks: Arc<dyn WebhookStore> = sqlite;
+    let sql = Arc::new(sql);
+    let store: Arc<dyn JobStore> = sql.clone();
+    let hooks: Arc<dyn WebhookStore> = sql;
     let deliveries = Deliveries::new(
         hooks.clone(),
         Arc::new(webhooks::JobPayloads(store.clone())),
@@ -423,6 +472,9 @@ pub async fn build(config: ServeConfig) -> Result<AppState, ServeError> {
     let files = Arc::new(files);
     let body = Arc::new(body);
     let jobs = Jobs::new(store.clone(), files.clone(), body.clone(), jobs_config);
+    if let Some(signals) = signals {
+        relay(jobs.clone(), signals);
+    }
     let limiter = limits::TenantLimiter::new(config.rate_limit_per_second, config.rate_limit_burst);
     let validation_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -477,8 +529,10 @@ pub fn serve(config: ServeConfig) -> Result<(), ServeError> {
 async fn run(config: ServeConfig) -> Result<(), ServeError> {
     let bind = config.bind;
     let state = build(config).await?;
-    state.jobs.start();
-    state.deliveries.start(state.jobs.subscribe());
+    if state.config.role.runs_jobs() {
+        state.jobs.start();
+        state.deliveries.start(state.jobs.subscribe());
+    }
     let listener = tokio::net::TcpListener::bind(bind)
         .await
         .map_err(|source| ServeError::Io {
@@ -489,7 +543,8 @@ async fn run(config: ServeConfig) -> Result<(), ServeError> {
         what: "reading the bound address".into(),
         source,
     })?;
-    tracing::info!(%addr, auth = state.keys.is_some(), threads = state.thread_budget, "listening");
+    tracing::info!(%addr, auth = state.keys.is_some(), threads = state.thread_budget, role = ?state.config.role,
+        "listening");
     // Tests and scripts read the port from this line when they bind port 0.
     println!("recmv listening on http://{addr}");
     let app = router(state);

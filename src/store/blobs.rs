@@ -1,5 +1,5 @@
-//! Captures, job artifacts and stage checkpoints as objects of an `object_store` store, handed out as
-//! streams; a local scratch copy only where a caller needs a path. `file://` today, S3 by the same keys.
+//! Captures, job artifacts and stage checkpoints as objects of an `object_store` store (a local folder or
+//! S3), handed out as streams; a local scratch copy only where a caller needs a path.
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -8,6 +8,7 @@ use std::sync::Arc;
 use bytes::Bytes;
 use futures_util::stream::BoxStream;
 use futures_util::{StreamExt, TryStreamExt};
+use object_store::aws::{AmazonS3Builder, AmazonS3ConfigKey};
 use object_store::buffered::BufWriter;
 use object_store::local::LocalFileSystem;
 use object_store::path::Path as Key;
@@ -43,22 +44,39 @@ pub struct Stored {
 pub type ObjectStream = BoxStream<'static, StoreResult<Bytes>>;
 
 impl Blobs {
-    /// The store at `url` (`file:///abs/dir` or, once its feature is on, `s3://bucket/prefix`), with
+    /// The store at `url` (`file:///abs/dir`, or `s3://bucket/prefix` configured by the `aws_*` settings in
+    /// `settings`, as the AWS environment variables name them: endpoint, region, keys, allow-http), with
     /// scratch files under `scratch`, which is emptied: nothing references a scratch file across a restart.
-    pub fn open(url: &url::Url, scratch: &Path) -> StoreResult<Blobs> {
-        let store: Arc<dyn ObjectStore> = if url.scheme() == "file" {
-            let dir = url.to_file_path().map_err(|_| StoreError::Url(url.to_string()))?;
-            std::fs::create_dir_all(&dir).map_err(StoreError::io(&dir))?;
-            // An existing folder may still be unwritable: find out now rather than at the first upload.
-            let probe = dir.join(format!(".probe-{}", uuid::Uuid::new_v4().simple()));
-            std::fs::write(&probe, b"").map_err(StoreError::io(&probe))?;
-            std::fs::remove_file(&probe).map_err(StoreError::io(&probe))?;
-            // Automatic cleanup removes folders a deletion left empty, so a pruned job keeps only its
-            // published attempt's folder.
-            Arc::new(LocalFileSystem::new_with_prefix(&dir)?.with_automatic_cleanup(true))
-        } else {
-            let (store, prefix) = object_store::parse_url(url)?;
-            Arc::new(PrefixStore::new(store, prefix))
+    pub fn open(url: &url::Url, scratch: &Path, settings: &[(String, String)]) -> StoreResult<Blobs> {
+        let store: Arc<dyn ObjectStore> = match url.scheme() {
+            "file" => {
+                let dir = url.to_file_path().map_err(|_| StoreError::Url(url.to_string()))?;
+                std::fs::create_dir_all(&dir).map_err(StoreError::io(&dir))?;
+                // An existing folder may still be unwritable: find out now rather than at the first upload.
+                let probe = dir.join(format!(".probe-{}", uuid::Uuid::new_v4().simple()));
+                std::fs::write(&probe, b"").map_err(StoreError::io(&probe))?;
+                std::fs::remove_file(&probe).map_err(StoreError::io(&probe))?;
+                // Automatic cleanup removes folders a deletion left empty, so a pruned job keeps only its
+                // published attempt's folder.
+                Arc::new(LocalFileSystem::new_with_prefix(&dir)?.with_automatic_cleanup(true))
+            }
+            "s3" => {
+                // reqwest's rustls comes without a crypto provider; https endpoints need one (ring, as
+                // `jobs::webhook::send::install_tls_provider` explains). An error says one is installed.
+                #[allow(deprecated)]
+                let _ = rustls::crypto::ring::default_provider().install_default();
+                let mut builder = AmazonS3Builder::new().with_url(url.as_str());
+                for (key, value) in settings {
+                    // Other variables (AWS_PROFILE, say) are not the client's to read; skip them as
+                    // `AmazonS3Builder::from_env` does.
+                    if let Ok(key) = key.to_ascii_lowercase().parse::<AmazonS3ConfigKey>() {
+                        builder = builder.with_config(key, value);
+                    }
+                }
+                let prefix = Key::from_url_path(url.path()).map_err(object_store::Error::from)?;
+                Arc::new(PrefixStore::new(builder.build()?, prefix))
+            }
+            _ => return Err(StoreError::Url(url.to_string())),
         };
         let _ = std::fs::remove_dir_all(scratch);
         std::fs::create_dir_all(scratch).map_err(StoreError::io(scratch))?;
@@ -81,7 +99,7 @@ impl Blobs {
         let dir = std::fs::canonicalize(data_dir).map_err(StoreError::io(data_dir))?;
         let url =
             url::Url::from_directory_path(&dir).map_err(|_| StoreError::Url(dir.display().to_string()))?;
-        Blobs::open(&url, &scratch_for(&dir))
+        Blobs::open(&url, &scratch_for(&dir), &[])
     }
 
     fn scratch_path(&self, what: &str) -> PathBuf {
@@ -335,6 +353,7 @@ impl CheckpointStore for ObjectCheckpoints {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::store::testing::S3Server;
 
     async fn collect(mut s: ObjectStream) -> Vec<u8> {
         let mut out = Vec::new();
@@ -346,7 +365,38 @@ mod tests {
 
     fn store(dir: &Path) -> Arc<Blobs> {
         let url = url::Url::from_directory_path(dir).unwrap();
-        Arc::new(Blobs::open(&url, &dir.join("scratch-area")).unwrap())
+        Arc::new(Blobs::open(&url, &dir.join("scratch-area"), &[]).unwrap())
+    }
+
+    /// The store under `prefix` of the test S3 server's bucket.
+    fn s3_store(s3: &S3Server, prefix: &str, dir: &Path) -> Arc<Blobs> {
+        let url = url::Url::parse(&s3.url(prefix)).unwrap();
+        Arc::new(Blobs::open(&url, &dir.join("scratch-area"), &s3.env()).unwrap())
+    }
+
+    /// Attempts 1, 2 and 3 of job `j`, each with a one-byte `report.json` holding its number.
+    async fn put_three_attempts(blobs: &Blobs) {
+        for a in [1, 2, 3] {
+            let out = blobs.scratch_dir().unwrap();
+            std::fs::write(out.path().join("report.json"), [a as u8]).unwrap();
+            blobs
+                .put_attempt("j", a, &out, &["report.json".into()])
+                .await
+                .unwrap();
+        }
+    }
+
+    /// Every key of the store, sorted.
+    async fn keys(blobs: &Blobs) -> Vec<String> {
+        let mut keys: Vec<String> = blobs
+            .store
+            .list(None)
+            .map_ok(|m| m.location.to_string())
+            .try_collect()
+            .await
+            .unwrap();
+        keys.sort();
+        keys
     }
 
     async fn staged(blobs: &Blobs, bytes: &[u8]) -> ScratchFile {
@@ -378,7 +428,13 @@ mod tests {
     #[tokio::test]
     async fn large_files_go_in_parts_with_their_hash_and_ranges_read_back() {
         let dir = tempfile::tempdir().unwrap();
-        let blobs = store(dir.path());
+        let s3 = S3Server::start().unwrap();
+        for blobs in [store(dir.path()), s3_store(&s3, "big", dir.path())] {
+            large_files_case(&blobs).await;
+        }
+    }
+
+    async fn large_files_case(blobs: &Arc<Blobs>) {
         let out = blobs.scratch_dir().unwrap();
         // Two and a half parts, so the multipart path is taken.
         let big: Vec<u8> = (0..(PART * 5 / 2) as u32).map(|i| (i % 251) as u8).collect();
@@ -416,14 +472,7 @@ mod tests {
     async fn attempts_are_separate_pruned_and_deleted() {
         let dir = tempfile::tempdir().unwrap();
         let blobs = store(dir.path());
-        for a in [1, 2, 3] {
-            let out = blobs.scratch_dir().unwrap();
-            std::fs::write(out.path().join("report.json"), [a as u8]).unwrap();
-            blobs
-                .put_attempt("j", a, &out, &["report.json".into()])
-                .await
-                .unwrap();
-        }
+        put_three_attempts(&blobs).await;
         let ckpt = blobs.checkpoints("j", tokio::runtime::Handle::current());
         tokio::task::spawn_blocking(move || ckpt.save("templates", b"t").unwrap())
             .await
@@ -464,6 +513,51 @@ mod tests {
             std::fs::read(dir.path().join("jobs/j/checkpoints/curves.ckpt")).unwrap(),
             b"two"
         );
+    }
+
+    /// On S3 the keys sit under the URL's prefix; captures are stored once, attempts prune to the
+    /// published one, checkpoints round-trip from the pipeline's thread, and a deleted job leaves nothing.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 1)]
+    async fn s3_keeps_the_layout_under_its_prefix() {
+        let dir = tempfile::tempdir().unwrap();
+        let s3 = S3Server::start().unwrap();
+        let blobs = s3_store(&s3, "tenant-a/recmv", dir.path());
+        let root = s3_store(&s3, "", dir.path());
+        let up = staged(&blobs, b"PK\x03\x04 archive").await;
+        assert!(blobs.put_capture(&up, "abc", "zip").await.unwrap());
+        assert!(!blobs.put_capture(&up, "abc", "zip").await.unwrap());
+        let copy = blobs.capture_copy("abc", "zip").await.unwrap();
+        assert_eq!(std::fs::read(copy.path()).unwrap(), b"PK\x03\x04 archive");
+        put_three_attempts(&blobs).await;
+        let ckpt = blobs.checkpoints("j", tokio::runtime::Handle::current());
+        let loaded = std::thread::spawn(move || {
+            ckpt.save("templates", b"t").unwrap();
+            ckpt.load("templates")
+        })
+        .join()
+        .unwrap();
+        assert_eq!(loaded.as_deref(), Some(&b"t"[..]));
+        assert_eq!(
+            keys(&root).await,
+            [
+                "tenant-a/recmv/captures/abc.zip",
+                "tenant-a/recmv/jobs/j/attempt-1/report.json",
+                "tenant-a/recmv/jobs/j/attempt-2/report.json",
+                "tenant-a/recmv/jobs/j/attempt-3/report.json",
+                "tenant-a/recmv/jobs/j/checkpoints/templates.ckpt",
+            ]
+        );
+        blobs.delete_attempt("j", 3).await.unwrap();
+        blobs.prune_job("j", 2).await.unwrap();
+        assert_eq!(
+            keys(&blobs).await,
+            ["captures/abc.zip", "jobs/j/attempt-2/report.json"]
+        );
+        let kept = blobs.open_artifact("j", 2, "report.json", None).await.unwrap();
+        assert_eq!(collect(kept).await, [2]);
+        blobs.delete_job("j").await.unwrap();
+        blobs.delete_capture("abc", "zip").await.unwrap();
+        assert!(keys(&root).await.is_empty());
     }
 
     #[test]

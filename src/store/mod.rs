@@ -1,5 +1,5 @@
 //! Durable state of the service: captures, jobs (the queue), their events, artifacts and webhook outbox. Rows
-//! behind `JobStore` and `WebhookStore` (SQLite today, PostgreSQL next); bytes in an object store (`Blobs`).
+//! behind `JobStore` and `WebhookStore` (SQLite or PostgreSQL); bytes in an object store (`Blobs`).
 
 pub mod blobs;
 pub mod failure;
@@ -7,7 +7,10 @@ pub mod migrations;
 mod removal;
 pub mod request;
 pub mod scratch;
-pub mod sqlite;
+pub mod signals;
+pub mod sql;
+#[doc(hidden)]
+pub mod testing;
 pub mod webhooks;
 
 use std::fmt;
@@ -22,7 +25,8 @@ pub use failure::JobFailure;
 pub use removal::{delete_capture, expire_captures};
 pub use request::{CaptureRef, JobOptions, JobRequest, WebhookEvent, WebhookRequest};
 pub use scratch::{ScratchDir, ScratchFile, Staging};
-pub use sqlite::SqliteStore;
+pub use signals::Signal;
+pub use sql::{Dialect, SqlStore};
 pub use webhooks::{
     AttemptEnd, AttemptRecord, Delivery, DeliveryRecord, DeliveryStatus, NextStep, WebhookStore,
 };

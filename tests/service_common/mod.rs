@@ -75,6 +75,11 @@ impl Server {
         format!("{}{}", self.base, path)
     }
 
+    /// The server's process id, which its lease owner name starts with.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// kill -9: no shutdown code runs.
     pub fn kill9(&mut self) {
         let _ = self.child.kill();
@@ -244,6 +249,11 @@ pub async fn upload(c: &reqwest::Client, s: &Server, zip: Vec<u8>) -> String {
     let (status, v) = post_zip(c, s, zip).await;
     assert!((200..300).contains(&status), "upload: {status} {v}");
     v["id"].as_str().unwrap().to_string()
+}
+
+/// GETs `url` and answers its JSON body, whatever the status.
+pub async fn get_json(c: &reqwest::Client, url: &str) -> serde_json::Value {
+    c.get(url).send().await.unwrap().json().await.unwrap()
 }
 
 pub async fn create_job(c: &reqwest::Client, s: &Server, body: serde_json::Value) -> serde_json::Value {

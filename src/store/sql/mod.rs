@@ -1,16 +1,15 @@
-//! The job store on SQLite in WAL mode: captures, the queue with its leases and fencing, events, artifacts.
-//! Runtime-checked queries only; each queue transition is one statement with its affected rows checked.
+//! The job store over SQL: captures, the queue with its leases and fencing, events, artifacts, on SQLite (WAL)
+//! or PostgreSQL through sqlx's `Any`; each queue transition is one statement with its affected rows checked.
 
+mod dialect;
 mod webhooks;
 
-use std::str::FromStr;
-use std::time::Duration;
+use sqlx::any::AnyRow;
+use sqlx::{Any, AnyPool, Row, Transaction};
 
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
-};
-use sqlx::{Row, Sqlite, Transaction};
+pub use dialect::Dialect;
 
+use super::signals::{self, Signal};
 use super::{
     ArtifactRecord, CancelOutcome, CaptureDeletion, CaptureRecord, CreateOutcome, EventRecord, Finish,
     JobFailure, JobRecord, JobRequest, JobStatus, JobStore, NewJob, Reaped, StoreError, StoreFuture,
@@ -18,8 +17,11 @@ use super::{
 };
 
 #[derive(Clone)]
-pub struct SqliteStore {
-    pool: SqlitePool,
+pub struct SqlStore {
+    pool: AnyPool,
+    dialect: Dialect,
+    /// Where the pool connects; PostgreSQL's listener opens its own connection there.
+    url: String,
 }
 
 /// `SELECT <every job column> FROM job <tail>` as one literal, because sqlx only takes `&'static str` queries.
@@ -45,40 +47,39 @@ macro_rules! job_returning {
     };
 }
 
-impl SqliteStore {
-    /// Opens (creating it if needed) the database at `url`, in WAL mode, and applies the migrations.
-    pub async fn open(url: &str) -> StoreResult<SqliteStore> {
-        SqliteStore::connect(SqliteConnectOptions::from_str(url)?).await
+impl SqlStore {
+    /// Opens the database at `url` (`sqlite://...`, created when missing, or `postgres://...`) and applies
+    /// its migrations.
+    pub async fn open(url: &str) -> StoreResult<SqlStore> {
+        let dialect = Dialect::of_url(url).ok_or_else(|| StoreError::Url(url.to_string()))?;
+        let pool = dialect.connect(url).await?;
+        Ok(SqlStore {
+            pool,
+            dialect,
+            url: url.to_string(),
+        })
     }
 
-    /// Opens the database file at `path`, as `open` does; a path needs no URL escaping.
-    pub async fn open_file(path: &std::path::Path) -> StoreResult<SqliteStore> {
-        SqliteStore::connect(SqliteConnectOptions::new().filename(path)).await
+    /// Opens (creating it if needed) the SQLite database file at `path`.
+    pub async fn open_file(path: &std::path::Path) -> StoreResult<SqlStore> {
+        SqlStore::open(&dialect::sqlite_file_url(path)?).await
     }
 
-    async fn connect(options: SqliteConnectOptions) -> StoreResult<SqliteStore> {
-        let options = options
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            // WAL + NORMAL loses nothing on a process crash (kill -9); only an OS crash can lose the
-            // last transactions, which the reaper and retries then redo.
-            .synchronous(SqliteSynchronous::Normal)
-            .busy_timeout(Duration::from_secs(10))
-            .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(8)
-            .connect_with(options)
-            .await?;
-        super::migrations::migrator().run(&pool).await?;
-        Ok(SqliteStore { pool })
+    pub fn dialect(&self) -> Dialect {
+        self.dialect
     }
 
-    pub fn pool(&self) -> &SqlitePool {
-        &self.pool
+    /// What other hosts did, as they announce it: on PostgreSQL a listener on the store's notifications;
+    /// `None` on SQLite, whose one host announces everything in process.
+    pub async fn listen(&self) -> StoreResult<Option<tokio::sync::mpsc::Receiver<Signal>>> {
+        match self.dialect {
+            Dialect::Sqlite => Ok(None),
+            Dialect::Postgres => Ok(Some(signals::listen(&self.url).await?)),
+        }
     }
 }
 
-fn job_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
+fn job_from_row(row: &AnyRow) -> StoreResult<JobRecord> {
     let status: String = row.try_get("status")?;
     let request: String = row.try_get("request")?;
     let stage_seconds: String = row.try_get("stage_seconds")?;
@@ -127,7 +128,7 @@ fn job_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<JobRecord> {
     })
 }
 
-fn event_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<EventRecord> {
+fn event_from_row(row: &AnyRow) -> StoreResult<EventRecord> {
     let data: String = row.try_get("data")?;
     Ok(EventRecord {
         id: row.try_get("event_id")?,
@@ -139,7 +140,7 @@ fn event_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<EventRecord> {
     })
 }
 
-fn capture_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<CaptureRecord> {
+fn capture_from_row(row: &AnyRow) -> StoreResult<CaptureRecord> {
     let summary: String = row.try_get("summary")?;
     Ok(CaptureRecord {
         id: row.try_get("capture_id")?,
@@ -154,17 +155,18 @@ fn capture_from_row(row: &sqlx::sqlite::SqliteRow) -> StoreResult<CaptureRecord>
 }
 
 async fn insert_event(
-    tx: &mut Transaction<'_, Sqlite>,
+    d: Dialect,
+    tx: &mut Transaction<'_, Any>,
     job_id: &str,
     attempt: i64,
     kind: &str,
     data: &serde_json::Value,
     now: i64,
 ) -> StoreResult<EventRecord> {
-    let row = sqlx::query(
+    let row = sqlx::query(d.sql(
         "INSERT INTO job_event (job_id, attempt, kind, data, created_at) VALUES (?, ?, ?, ?, ?) \
          RETURNING event_id, job_id, attempt, kind, data, created_at",
-    )
+    ))
     .bind(job_id)
     .bind(attempt)
     .bind(kind)
@@ -173,7 +175,15 @@ async fn insert_event(
     .fetch_one(&mut **tx)
     .await?;
     let event = event_from_row(&row)?;
-    webhooks::enqueue(tx, &event).await?;
+    webhooks::enqueue(d, tx, &event).await?;
+    if d == Dialect::Postgres {
+        // Sent at commit, to every host: API hosts' followers of the job look again, and a job that is
+        // queued again wakes the workers.
+        signals::notify(&mut **tx, signals::EVENTS, job_id).await?;
+        if matches!(kind, "queued" | "retry") {
+            signals::notify(&mut **tx, signals::QUEUE, job_id).await?;
+        }
+    }
     Ok(event)
 }
 
@@ -189,9 +199,9 @@ fn terminal_data(status: JobStatus, error: Option<&JobFailure>) -> serde_json::V
     data
 }
 
-impl SqliteStore {
+impl SqlStore {
     async fn get_job_any(&self, id: &str) -> StoreResult<Option<JobRecord>> {
-        let row = sqlx::query(job_select!("WHERE job_id = ?"))
+        let row = sqlx::query(self.dialect.sql(job_select!("WHERE job_id = ?")))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
@@ -205,12 +215,14 @@ impl SqliteStore {
     ) -> StoreResult<CreateOutcome> {
         let mut tx = self.pool.begin().await?;
         if let Some((key, fingerprint)) = &idempotency {
-            let existing =
-                sqlx::query("SELECT fingerprint, job_id FROM idempotency_key WHERE tenant = ? AND key = ?")
-                    .bind(&job.tenant)
-                    .bind(key)
-                    .fetch_optional(&mut *tx)
-                    .await?;
+            let existing = sqlx::query(
+                self.dialect
+                    .sql("SELECT fingerprint, job_id FROM idempotency_key WHERE tenant = ? AND key = ?"),
+            )
+            .bind(&job.tenant)
+            .bind(key)
+            .fetch_optional(&mut *tx)
+            .await?;
             if let Some(row) = existing {
                 let stored: String = row.try_get("fingerprint")?;
                 let job_id: String = row.try_get("job_id")?;
@@ -225,10 +237,10 @@ impl SqliteStore {
                 });
             }
         }
-        let row = sqlx::query(job_returning!(
+        let row = sqlx::query(self.dialect.sql(job_returning!(
             "INSERT INTO job (job_id, tenant, capture_id, status, request, threads, max_attempts, run_after, \
              created_at, updated_at) VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?)"
-        ))
+        )))
         .bind(&job.id)
         .bind(&job.tenant)
         .bind(&job.capture_id)
@@ -242,10 +254,10 @@ impl SqliteStore {
         .await?;
         let record = job_from_row(&row)?;
         if let Some((key, fingerprint)) = &idempotency {
-            sqlx::query(
+            sqlx::query(self.dialect.sql(
                 "INSERT INTO idempotency_key (tenant, key, fingerprint, job_id, created_at, updated_at) \
                  VALUES (?, ?, ?, ?, ?, ?)",
-            )
+            ))
             .bind(&job.tenant)
             .bind(key)
             .bind(fingerprint)
@@ -256,6 +268,7 @@ impl SqliteStore {
             .await?;
         }
         insert_event(
+            self.dialect,
             &mut tx,
             &job.id,
             0,
@@ -275,10 +288,10 @@ impl SqliteStore {
         match job.status {
             JobStatus::Queued => {
                 let mut tx = self.pool.begin().await?;
-                let row = sqlx::query(job_returning!(
+                let row = sqlx::query(self.dialect.sql(job_returning!(
                     "UPDATE job SET status = 'cancelled', finished_at = ?, updated_at = ? \
                      WHERE job_id = ? AND status = 'queued'"
-                ))
+                )))
                 .bind(now)
                 .bind(now)
                 .bind(id)
@@ -288,6 +301,7 @@ impl SqliteStore {
                     Some(row) => {
                         let job = job_from_row(&row)?;
                         let event = insert_event(
+                            self.dialect,
                             &mut tx,
                             id,
                             job.attempt,
@@ -307,9 +321,9 @@ impl SqliteStore {
                 }
             }
             JobStatus::Running => {
-                let row = sqlx::query(job_returning!(
+                let row = sqlx::query(self.dialect.sql(job_returning!(
                     "UPDATE job SET cancel_requested = 1, updated_at = ? WHERE job_id = ? AND status = 'running'"
-                ))
+                )))
                 .bind(now)
                 .bind(id)
                 .fetch_optional(&self.pool)
@@ -324,7 +338,7 @@ impl SqliteStore {
     }
 
     async fn get_job_tenant(&self, tenant: &str, id: &str) -> StoreResult<Option<JobRecord>> {
-        let row = sqlx::query(job_select!("WHERE job_id = ? AND tenant = ?"))
+        let row = sqlx::query(self.dialect.sql(job_select!("WHERE job_id = ? AND tenant = ?")))
             .bind(id)
             .bind(tenant)
             .fetch_optional(&self.pool)
@@ -343,11 +357,11 @@ impl SqliteStore {
         let mut events = Vec::new();
         let (affected, status, error) = match &finish {
             Finish::Succeeded { .. } => {
-                let r = sqlx::query(
+                let r = sqlx::query(self.dialect.sql(
                     "UPDATE job SET status = 'succeeded', progress = 1, published_attempt = ?, error = NULL, \
                      lease_owner = NULL, finished_at = ?, updated_at = ? \
                      WHERE job_id = ? AND attempt = ? AND status = 'running'",
-                )
+                ))
                 .bind(attempt)
                 .bind(now)
                 .bind(now)
@@ -358,10 +372,10 @@ impl SqliteStore {
                 (r.rows_affected(), JobStatus::Succeeded, None)
             }
             Finish::Cancelled => {
-                let r = sqlx::query(
+                let r = sqlx::query(self.dialect.sql(
                     "UPDATE job SET status = 'cancelled', lease_owner = NULL, finished_at = ?, updated_at = ? \
                      WHERE job_id = ? AND attempt = ? AND status = 'running'",
-                )
+                ))
                 .bind(now)
                 .bind(now)
                 .bind(job_id)
@@ -371,10 +385,10 @@ impl SqliteStore {
                 (r.rows_affected(), JobStatus::Cancelled, None)
             }
             Finish::Failed { error } => {
-                let r = sqlx::query(
+                let r = sqlx::query(self.dialect.sql(
                     "UPDATE job SET status = 'failed', error = ?, lease_owner = NULL, finished_at = ?, \
                      updated_at = ? WHERE job_id = ? AND attempt = ? AND status = 'running'",
-                )
+                ))
                 .bind(error.to_json().to_string())
                 .bind(now)
                 .bind(now)
@@ -386,14 +400,14 @@ impl SqliteStore {
             }
             Finish::Retry { error, run_after } => {
                 // One statement decides: back to the queue while attempts remain, else failed for good.
-                let row = sqlx::query(
+                let row = sqlx::query(self.dialect.sql(
                     "UPDATE job SET \
                        status = CASE WHEN attempt < max_attempts THEN 'queued' ELSE 'failed' END, \
                        finished_at = CASE WHEN attempt < max_attempts THEN NULL ELSE ? END, \
                        run_after = ?, error = ?, lease_owner = NULL, heartbeat_at = NULL, \
                        cancel_requested = 0, updated_at = ? \
                      WHERE job_id = ? AND attempt = ? AND status = 'running' RETURNING status",
-                )
+                ))
                 .bind(now)
                 .bind(run_after)
                 .bind(error.to_json().to_string())
@@ -420,12 +434,12 @@ impl SqliteStore {
         }
         if let Finish::Succeeded { artifacts } = &finish {
             for a in artifacts {
-                sqlx::query(
+                sqlx::query(self.dialect.sql(
                     "INSERT INTO artifact (job_id, name, attempt, bytes, sha256, content_type, created_at, updated_at) \
                      VALUES (?, ?, ?, ?, ?, ?, ?, ?) \
                      ON CONFLICT (job_id, name) DO UPDATE SET attempt = excluded.attempt, bytes = excluded.bytes, \
                      sha256 = excluded.sha256, content_type = excluded.content_type, updated_at = excluded.updated_at",
-                )
+                ))
                 .bind(job_id)
                 .bind(&a.name)
                 .bind(attempt)
@@ -442,14 +456,19 @@ impl SqliteStore {
                     "content_type": a.content_type,
                     "url": format!("/v1/jobs/{job_id}/artifacts/{}", a.name),
                 });
-                events.push(insert_event(&mut tx, job_id, attempt, "artifact", &data, now).await?);
+                events.push(
+                    insert_event(self.dialect, &mut tx, job_id, attempt, "artifact", &data, now).await?,
+                );
             }
             // Names the newer attempt did not write are not part of the published result.
-            sqlx::query("DELETE FROM artifact WHERE job_id = ? AND attempt <> ?")
-                .bind(job_id)
-                .bind(attempt)
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                self.dialect
+                    .sql("DELETE FROM artifact WHERE job_id = ? AND attempt <> ?"),
+            )
+            .bind(job_id)
+            .bind(attempt)
+            .execute(&mut *tx)
+            .await?;
         }
         let last = if status == JobStatus::Queued {
             let data = serde_json::json!({
@@ -457,9 +476,10 @@ impl SqliteStore {
                 "attempt": attempt,
                 "error": error.map(JobFailure::to_json),
             });
-            insert_event(&mut tx, job_id, attempt, "retry", &data, now).await?
+            insert_event(self.dialect, &mut tx, job_id, attempt, "retry", &data, now).await?
         } else {
             insert_event(
+                self.dialect,
                 &mut tx,
                 job_id,
                 attempt,
@@ -480,9 +500,9 @@ impl SqliteStore {
         now: i64,
         backoff: fn(i64) -> i64,
     ) -> StoreResult<Vec<Reaped>> {
-        let stale = sqlx::query(
+        let stale = sqlx::query(self.dialect.sql(
             "SELECT job_id, attempt FROM job WHERE status = 'running' AND heartbeat_at < ? ORDER BY seq",
-        )
+        ))
         .bind(stale_before)
         .fetch_all(&self.pool)
         .await?;
@@ -498,7 +518,7 @@ impl SqliteStore {
             let mut tx = self.pool.begin().await?;
             // Fenced on the attempt and the stale heartbeat: a worker that came back to life in between
             // keeps its job.
-            let updated = sqlx::query(
+            let updated = sqlx::query(self.dialect.sql(
                 "UPDATE job SET \
                    status = CASE WHEN cancel_requested = 1 THEN 'cancelled' \
                                  WHEN attempt < max_attempts THEN 'queued' ELSE 'failed' END, \
@@ -506,7 +526,7 @@ impl SqliteStore {
                    run_after = ?, error = CASE WHEN cancel_requested = 1 THEN error ELSE ? END, \
                    lease_owner = NULL, heartbeat_at = NULL, updated_at = ? \
                  WHERE job_id = ? AND attempt = ? AND status = 'running' AND heartbeat_at < ? RETURNING status",
-            )
+            ))
             .bind(now)
             .bind(now + backoff(attempt))
             .bind(error.to_json().to_string())
@@ -530,10 +550,11 @@ impl SqliteStore {
                     "attempt": attempt,
                     "error": error.to_json(),
                 });
-                insert_event(&mut tx, &job_id, attempt, "retry", &data, now).await?
+                insert_event(self.dialect, &mut tx, &job_id, attempt, "retry", &data, now).await?
             } else {
                 let err = (status == JobStatus::Failed).then_some(&error);
                 insert_event(
+                    self.dialect,
                     &mut tx,
                     &job_id,
                     attempt,
@@ -555,7 +576,7 @@ impl SqliteStore {
     }
 }
 
-impl SqliteStore {
+impl SqlStore {
     async fn delete_capture_inner(
         &self,
         tenant: &str,
@@ -563,12 +584,14 @@ impl SqliteStore {
         idle_only: bool,
     ) -> StoreResult<CaptureDeletion> {
         let mut tx = self.pool.begin().await?;
-        // A write first: from here the transaction holds SQLite's write lock, so no job can be created for
+        // A write first: from here the transaction holds SQLite's write lock, or on PostgreSQL the capture
+        // row's update lock (which a new job's foreign key check waits on), so no job can be created for
         // the capture between the check below and the delete.
-        let row = sqlx::query(
+        let row = sqlx::query(self.dialect.sql(
             "UPDATE capture SET updated_at = ? WHERE capture_id = ? AND tenant = ? \
+             /*pg AND capture_id IN (SELECT c.capture_id FROM capture c WHERE c.capture_id = capture.capture_id FOR UPDATE)*/ \
              RETURNING capture_id, tenant, sha256, format, bytes, summary, created_at",
-        )
+        ))
         .bind(super::now_ms())
         .bind(id)
         .bind(tenant)
@@ -579,9 +602,9 @@ impl SqliteStore {
             return Ok(CaptureDeletion::NotFound);
         };
         let capture = capture_from_row(&row)?;
-        let users = sqlx::query(
+        let users = sqlx::query(self.dialect.sql(
             "SELECT job_id FROM job WHERE capture_id = ? AND (? OR status IN ('queued', 'running')) ORDER BY seq",
-        )
+        ))
         .bind(id)
         .bind(idle_only)
         .fetch_all(&mut *tx)
@@ -595,23 +618,29 @@ impl SqliteStore {
             return Ok(CaptureDeletion::InUse(ids));
         }
         // Events, artifact rows and idempotency keys go with each job (ON DELETE CASCADE).
-        let jobs = sqlx::query("DELETE FROM job WHERE capture_id = ? RETURNING job_id")
-            .bind(id)
-            .fetch_all(&mut *tx)
-            .await?
-            .iter()
-            .map(|r| r.try_get("job_id"))
-            .collect::<Result<Vec<String>, _>>()?;
-        sqlx::query("DELETE FROM capture WHERE capture_id = ?")
+        let jobs = sqlx::query(
+            self.dialect
+                .sql("DELETE FROM job WHERE capture_id = ? RETURNING job_id"),
+        )
+        .bind(id)
+        .fetch_all(&mut *tx)
+        .await?
+        .iter()
+        .map(|r| r.try_get("job_id"))
+        .collect::<Result<Vec<String>, _>>()?;
+        sqlx::query(self.dialect.sql("DELETE FROM capture WHERE capture_id = ?"))
             .bind(id)
             .execute(&mut *tx)
             .await?;
-        let others: i64 = sqlx::query("SELECT COUNT(*) AS n FROM capture WHERE sha256 = ? AND format = ?")
-            .bind(&capture.sha256)
-            .bind(&capture.format)
-            .fetch_one(&mut *tx)
-            .await?
-            .try_get("n")?;
+        let others: i64 = sqlx::query(
+            self.dialect
+                .sql("SELECT COUNT(*) AS n FROM capture WHERE sha256 = ? AND format = ?"),
+        )
+        .bind(&capture.sha256)
+        .bind(&capture.format)
+        .fetch_one(&mut *tx)
+        .await?
+        .try_get("n")?;
         tx.commit().await?;
         Ok(CaptureDeletion::Deleted {
             capture,
@@ -621,20 +650,22 @@ impl SqliteStore {
     }
 }
 
-impl JobStore for SqliteStore {
+impl JobStore for SqlStore {
     fn ping(&self) -> StoreFuture<'_, ()> {
         Box::pin(async move {
-            sqlx::query("SELECT 1").execute(&self.pool).await?;
+            sqlx::query(self.dialect.sql("SELECT 1"))
+                .execute(&self.pool)
+                .await?;
             Ok(())
         })
     }
 
     fn put_capture(&self, c: CaptureRecord) -> StoreFuture<'_, (CaptureRecord, bool)> {
         Box::pin(async move {
-            let inserted = sqlx::query(
+            let inserted = sqlx::query(self.dialect.sql(
                 "INSERT INTO capture (capture_id, tenant, sha256, format, bytes, summary, created_at, updated_at) \
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT DO NOTHING",
-            )
+            ))
             .bind(&c.id)
             .bind(&c.tenant)
             .bind(&c.sha256)
@@ -646,10 +677,10 @@ impl JobStore for SqliteStore {
             .execute(&self.pool)
             .await?
             .rows_affected();
-            let row = sqlx::query(
+            let row = sqlx::query(self.dialect.sql(
                 "SELECT capture_id, tenant, sha256, format, bytes, summary, created_at FROM capture \
                  WHERE tenant = ? AND sha256 = ?",
-            )
+            ))
             .bind(&c.tenant)
             .bind(&c.sha256)
             .fetch_one(&self.pool)
@@ -660,10 +691,10 @@ impl JobStore for SqliteStore {
 
     fn get_capture<'a>(&'a self, tenant: &'a str, id: &'a str) -> StoreFuture<'a, Option<CaptureRecord>> {
         Box::pin(async move {
-            let row = sqlx::query(
+            let row = sqlx::query(self.dialect.sql(
                 "SELECT capture_id, tenant, sha256, format, bytes, summary, created_at FROM capture \
                  WHERE capture_id = ? AND tenant = ?",
-            )
+            ))
             .bind(id)
             .bind(tenant)
             .fetch_optional(&self.pool)
@@ -683,11 +714,11 @@ impl JobStore for SqliteStore {
 
     fn idle_captures_before(&self, before: i64, limit: i64) -> StoreFuture<'_, Vec<(String, String)>> {
         Box::pin(async move {
-            let rows = sqlx::query(
+            let rows = sqlx::query(self.dialect.sql(
                 "SELECT capture_id, tenant FROM capture c WHERE created_at < ? \
                  AND NOT EXISTS (SELECT 1 FROM job j WHERE j.capture_id = c.capture_id) \
                  ORDER BY created_at LIMIT ?",
-            )
+            ))
             .bind(before)
             .bind(limit)
             .fetch_all(&self.pool)
@@ -730,9 +761,9 @@ impl JobStore for SqliteStore {
         limit: i64,
     ) -> StoreFuture<'a, Vec<JobRecord>> {
         Box::pin(async move {
-            let rows = sqlx::query(job_select!(
+            let rows = sqlx::query(self.dialect.sql(job_select!(
                 "WHERE tenant = ? AND (? IS NULL OR status = ?) AND seq < ? ORDER BY seq DESC LIMIT ?"
-            ))
+            )))
             .bind(tenant)
             .bind(status.map(|s| s.as_str()))
             .bind(status.map(|s| s.as_str()))
@@ -746,23 +777,34 @@ impl JobStore for SqliteStore {
 
     fn queue_position(&self, seq: i64) -> StoreFuture<'_, i64> {
         Box::pin(async move {
-            let n: i64 = sqlx::query("SELECT COUNT(*) AS n FROM job WHERE status = 'queued' AND seq < ?")
-                .bind(seq)
-                .fetch_one(&self.pool)
-                .await?
-                .try_get("n")?;
+            let n: i64 = sqlx::query(
+                self.dialect
+                    .sql("SELECT COUNT(*) AS n FROM job WHERE status = 'queued' AND seq < ?"),
+            )
+            .bind(seq)
+            .fetch_one(&self.pool)
+            .await?
+            .try_get("n")?;
             Ok(n + 1)
         })
     }
 
     fn delete_job<'a>(&'a self, tenant: &'a str, id: &'a str) -> StoreFuture<'a, bool> {
         Box::pin(async move {
-            let r = sqlx::query("DELETE FROM job WHERE job_id = ? AND tenant = ?")
-                .bind(id)
-                .bind(tenant)
-                .execute(&self.pool)
-                .await?;
-            Ok(r.rows_affected() == 1)
+            let r = sqlx::query(
+                self.dialect
+                    .sql("DELETE FROM job WHERE job_id = ? AND tenant = ?"),
+            )
+            .bind(id)
+            .bind(tenant)
+            .execute(&self.pool)
+            .await?;
+            let deleted = r.rows_affected() == 1;
+            if deleted && self.dialect == Dialect::Postgres {
+                // Followers of the job on other API hosts end their streams.
+                signals::notify(&self.pool, signals::DELETED, id).await?;
+            }
+            Ok(deleted)
         })
     }
 
@@ -772,15 +814,16 @@ impl JobStore for SqliteStore {
 
     fn claim<'a>(&'a self, owner: &'a str, max_threads: i64, now: i64) -> StoreFuture<'a, Option<JobRecord>> {
         Box::pin(async move {
-            // One statement: the sub-select and the update run under SQLite's single writer lock, so two
-            // claimers never take the same row.
-            let row = sqlx::query(job_returning!(
+            // One statement: on SQLite the sub-select and the update run under its single writer lock; on
+            // PostgreSQL the sub-select locks the row it picks and skips rows other claimers hold, so two
+            // claimers never take the same job and never wait on each other.
+            let row = sqlx::query(self.dialect.sql(job_returning!(
                 "UPDATE job SET status = 'running', attempt = attempt + 1, lease_owner = ?, heartbeat_at = ?, \
                  attempt_started_at = ?, stage = NULL, progress = 0, stage_seconds = '{}', cancel_requested = 0, \
                  updated_at = ? \
                  WHERE job_id = (SELECT job_id FROM job WHERE status = 'queued' AND run_after <= ? AND threads <= ? \
-                                 ORDER BY seq LIMIT 1) AND status = 'queued'"
-            ))
+                                 ORDER BY seq LIMIT 1 /*pg FOR UPDATE SKIP LOCKED*/) AND status = 'queued'"
+            )))
             .bind(owner)
             .bind(now)
             .bind(now)
@@ -795,10 +838,10 @@ impl JobStore for SqliteStore {
 
     fn heartbeat<'a>(&'a self, job_id: &'a str, attempt: i64, now: i64) -> StoreFuture<'a, Option<bool>> {
         Box::pin(async move {
-            let row = sqlx::query(
+            let row = sqlx::query(self.dialect.sql(
                 "UPDATE job SET heartbeat_at = ? WHERE job_id = ? AND attempt = ? AND status = 'running' \
                  RETURNING cancel_requested",
-            )
+            ))
             .bind(now)
             .bind(job_id)
             .bind(attempt)
@@ -818,10 +861,10 @@ impl JobStore for SqliteStore {
         progress: f64,
     ) -> StoreFuture<'a, bool> {
         Box::pin(async move {
-            let r = sqlx::query(
+            let r = sqlx::query(self.dialect.sql(
                 "UPDATE job SET stage = ?, progress = ?, updated_at = ? \
                  WHERE job_id = ? AND attempt = ? AND status = 'running'",
-            )
+            ))
             .bind(stage)
             .bind(progress)
             .bind(super::now_ms())
@@ -842,18 +885,27 @@ impl JobStore for SqliteStore {
     ) -> StoreFuture<'a, bool> {
         Box::pin(async move {
             let now = super::now_ms();
-            let r = sqlx::query(
-                "UPDATE job SET stage_seconds = json_set(stage_seconds, '$.' || json_quote(?), json_array(?, ?)), \
-                 updated_at = ? WHERE job_id = ? AND attempt = ? AND status = 'running'",
-            )
-            .bind(stage)
-            .bind(seconds)
-            .bind(now)
-            .bind(now)
-            .bind(job_id)
-            .bind(attempt)
-            .execute(&self.pool)
-            .await?;
+            // Each entry is [seconds, finished_at]; the two databases spell the JSON update their own way.
+            let sql = match self.dialect {
+                Dialect::Sqlite => {
+                    "UPDATE job SET stage_seconds = json_set(stage_seconds, '$.' || json_quote(?), json_array(?, ?)), \
+                     updated_at = ? WHERE job_id = ? AND attempt = ? AND status = 'running'"
+                }
+                Dialect::Postgres => {
+                    "UPDATE job SET stage_seconds = (stage_seconds::jsonb || \
+                     jsonb_build_object(?::text, jsonb_build_array(?::float8, ?::int8)))::text, \
+                     updated_at = ? WHERE job_id = ? AND attempt = ? AND status = 'running'"
+                }
+            };
+            let r = sqlx::query(self.dialect.sql(sql))
+                .bind(stage)
+                .bind(seconds)
+                .bind(now)
+                .bind(now)
+                .bind(job_id)
+                .bind(attempt)
+                .execute(&self.pool)
+                .await?;
             Ok(r.rows_affected() == 1)
         })
     }
@@ -868,7 +920,7 @@ impl JobStore for SqliteStore {
     ) -> StoreFuture<'a, EventRecord> {
         Box::pin(async move {
             let mut tx = self.pool.begin().await?;
-            let e = insert_event(&mut tx, job_id, attempt, kind, &data, now).await?;
+            let e = insert_event(self.dialect, &mut tx, job_id, attempt, kind, &data, now).await?;
             tx.commit().await?;
             Ok(e)
         })
@@ -895,10 +947,10 @@ impl JobStore for SqliteStore {
         limit: i64,
     ) -> StoreFuture<'a, Vec<EventRecord>> {
         Box::pin(async move {
-            let rows = sqlx::query(
+            let rows = sqlx::query(self.dialect.sql(
                 "SELECT event_id, job_id, attempt, kind, data, created_at FROM job_event \
                  WHERE job_id = ? AND event_id > ? ORDER BY event_id LIMIT ?",
-            )
+            ))
             .bind(job_id)
             .bind(after)
             .bind(limit)
@@ -910,9 +962,9 @@ impl JobStore for SqliteStore {
 
     fn artifacts<'a>(&'a self, job_id: &'a str) -> StoreFuture<'a, Vec<ArtifactRecord>> {
         Box::pin(async move {
-            let rows = sqlx::query(
+            let rows = sqlx::query(self.dialect.sql(
                 "SELECT name, attempt, bytes, sha256, content_type FROM artifact WHERE job_id = ? ORDER BY name",
-            )
+            ))
             .bind(job_id)
             .fetch_all(&self.pool)
             .await?;
@@ -932,9 +984,12 @@ impl JobStore for SqliteStore {
 
     fn count_by_status(&self) -> StoreFuture<'_, Vec<(JobStatus, i64)>> {
         Box::pin(async move {
-            let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM job GROUP BY status")
-                .fetch_all(&self.pool)
-                .await?;
+            let rows = sqlx::query(
+                self.dialect
+                    .sql("SELECT status, COUNT(*) AS n FROM job GROUP BY status"),
+            )
+            .fetch_all(&self.pool)
+            .await?;
             let mut out: Vec<(JobStatus, i64)> = JobStatus::ALL.iter().map(|&s| (s, 0)).collect();
             for r in rows {
                 let s: String = r.try_get("status")?;
@@ -951,10 +1006,10 @@ impl JobStore for SqliteStore {
 
     fn finished_before(&self, before: i64, limit: i64) -> StoreFuture<'_, Vec<(String, String)>> {
         Box::pin(async move {
-            let rows = sqlx::query(
+            let rows = sqlx::query(self.dialect.sql(
                 "SELECT job_id, tenant FROM job WHERE status IN ('succeeded', 'failed', 'cancelled') \
                  AND finished_at < ? ORDER BY finished_at LIMIT ?",
-            )
+            ))
             .bind(before)
             .bind(limit)
             .fetch_all(&self.pool)
@@ -969,10 +1024,10 @@ impl JobStore for SqliteStore {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::store::testing::TestDatabase;
 
-    async fn store_with_job(dir: &std::path::Path, max_attempts: i64) -> (SqliteStore, String) {
-        let url = format!("sqlite://{}", dir.join("t.db").display());
-        let store = SqliteStore::open(&url).await.unwrap();
+    async fn store_with_job(db: &TestDatabase, max_attempts: i64) -> (SqlStore, String) {
+        let store = db.open().await;
         let cap = CaptureRecord {
             id: "cap_1".into(),
             tenant: "t".into(),
@@ -1010,138 +1065,240 @@ mod tests {
 
     #[tokio::test]
     async fn fencing_keeps_a_stale_attempt_out() {
-        let dir = tempfile::tempdir().unwrap();
-        let (store, id) = store_with_job(dir.path(), 3).await;
-        // Too many threads for the free budget: not claimed.
-        assert!(store.claim("w", 0, 10).await.unwrap().is_none());
-        let a1 = store.claim("w1", 1, 10).await.unwrap().unwrap();
-        assert_eq!((a1.attempt, a1.status), (1, JobStatus::Running));
-        assert!(store.claim("w2", 1, 10).await.unwrap().is_none(), "claimed twice");
-        assert_eq!(store.heartbeat(&id, 1, 20).await.unwrap(), Some(false));
-        // A heartbeat that is not stale keeps the job.
-        assert!(store.reap(15, 30, |_| 0).await.unwrap().is_empty());
-        let reaped = store.reap(25, 30, |_| 5).await.unwrap();
-        assert_eq!(reaped.len(), 1);
-        assert_eq!(
-            (reaped[0].status, reaped[0].event.kind.as_str()),
-            (JobStatus::Queued, "retry")
-        );
-        // Backoff: not due before 35.
-        assert!(store.claim("w2", 1, 34).await.unwrap().is_none());
-        let a2 = store.claim("w2", 1, 35).await.unwrap().unwrap();
-        assert_eq!(a2.attempt, 2);
-        // The first worker comes back: its heartbeat and its results are refused.
-        assert_eq!(store.heartbeat(&id, 1, 40).await.unwrap(), None);
-        let stale = Finish::Succeeded { artifacts: vec![] };
-        assert_eq!(store.finish(&id, 1, stale, 41).await.unwrap(), None);
-        let art = ArtifactRecord {
-            name: "result.glb".into(),
-            attempt: 2,
-            bytes: 3,
-            sha256: "ab".into(),
-            content_type: "model/gltf-binary".into(),
-        };
-        let events = store
-            .finish(&id, 2, Finish::Succeeded { artifacts: vec![art] }, 42)
-            .await
-            .unwrap()
-            .unwrap();
-        let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
-        assert_eq!(kinds, ["artifact", "terminal"]);
-        let job = store.get_job("t", &id).await.unwrap().unwrap();
-        assert_eq!(
-            (job.status, job.published_attempt),
-            (JobStatus::Succeeded, Some(2))
-        );
-        // Finishing again, even with the right attempt, changes nothing: the job ended once.
-        assert_eq!(store.finish(&id, 2, Finish::Cancelled, 43).await.unwrap(), None);
-        assert_eq!(store.get_job("other", &id).await.unwrap(), None);
+        for db in TestDatabase::both().await {
+            let (store, id) = store_with_job(&db, 3).await;
+            // Too many threads for the free budget: not claimed.
+            assert!(store.claim("w", 0, 10).await.unwrap().is_none());
+            let a1 = store.claim("w1", 1, 10).await.unwrap().unwrap();
+            assert_eq!((a1.attempt, a1.status), (1, JobStatus::Running));
+            assert!(store.claim("w2", 1, 10).await.unwrap().is_none(), "claimed twice");
+            assert_eq!(store.heartbeat(&id, 1, 20).await.unwrap(), Some(false));
+            // A heartbeat that is not stale keeps the job.
+            assert!(store.reap(15, 30, |_| 0).await.unwrap().is_empty());
+            let reaped = store.reap(25, 30, |_| 5).await.unwrap();
+            assert_eq!(reaped.len(), 1);
+            assert_eq!(
+                (reaped[0].status, reaped[0].event.kind.as_str()),
+                (JobStatus::Queued, "retry")
+            );
+            // Backoff: not due before 35.
+            assert!(store.claim("w2", 1, 34).await.unwrap().is_none());
+            let a2 = store.claim("w2", 1, 35).await.unwrap().unwrap();
+            assert_eq!(a2.attempt, 2);
+            // The first worker comes back: its heartbeat and its results are refused.
+            assert_eq!(store.heartbeat(&id, 1, 40).await.unwrap(), None);
+            let stale = Finish::Succeeded { artifacts: vec![] };
+            assert_eq!(store.finish(&id, 1, stale, 41).await.unwrap(), None);
+            let art = ArtifactRecord {
+                name: "result.glb".into(),
+                attempt: 2,
+                bytes: 3,
+                sha256: "ab".into(),
+                content_type: "model/gltf-binary".into(),
+            };
+            let events = store
+                .finish(&id, 2, Finish::Succeeded { artifacts: vec![art] }, 42)
+                .await
+                .unwrap()
+                .unwrap();
+            let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
+            assert_eq!(kinds, ["artifact", "terminal"]);
+            let job = store.get_job("t", &id).await.unwrap().unwrap();
+            assert_eq!(
+                (job.status, job.published_attempt),
+                (JobStatus::Succeeded, Some(2))
+            );
+            // Finishing again, even with the right attempt, changes nothing: the job ended once.
+            assert_eq!(store.finish(&id, 2, Finish::Cancelled, 43).await.unwrap(), None);
+            assert_eq!(store.get_job("other", &id).await.unwrap(), None);
+        }
     }
 
     #[tokio::test]
     async fn captures_in_use_stay_and_the_last_of_some_bytes_frees_them() {
-        let dir = tempfile::tempdir().unwrap();
-        let (store, id) = store_with_job(dir.path(), 1).await;
-        let twin = CaptureRecord {
-            id: "cap_2".into(),
-            tenant: "u".into(),
-            sha256: "00".into(),
-            format: "zip".into(),
-            bytes: 1,
-            summary: serde_json::json!({}),
-            created_at: 5,
-        };
-        store.put_capture(twin).await.unwrap();
-        // cap_1 has a job; cap_2 none, and only what was uploaded before the cutoff is idle.
-        assert_eq!(
-            store.idle_captures_before(6, 10).await.unwrap(),
-            [("cap_2".to_string(), "u".to_string())]
-        );
-        assert!(store.idle_captures_before(5, 10).await.unwrap().is_empty());
-        let gone = |s: &SqliteStore, t: &'static str, c: &'static str, idle| {
-            let s = s.clone();
-            async move { s.delete_capture(t, c, idle).await.unwrap() }
-        };
-        assert_eq!(gone(&store, "u", "cap_1", false).await, CaptureDeletion::NotFound);
-        assert_eq!(
-            gone(&store, "t", "cap_1", false).await,
-            CaptureDeletion::InUse(vec![id.clone()])
-        );
-        store.claim("w", 1, 10).await.unwrap().unwrap();
-        let done = Finish::Succeeded { artifacts: vec![] };
-        store.finish(&id, 1, done, 11).await.unwrap().unwrap();
-        // A finished job does not block a delete, but it keeps an expiry off.
-        assert_eq!(
-            gone(&store, "t", "cap_1", true).await,
-            CaptureDeletion::InUse(vec![id.clone()])
-        );
-        match gone(&store, "t", "cap_1", false).await {
-            CaptureDeletion::Deleted {
-                capture,
-                jobs,
-                file_unreferenced,
-            } => {
-                assert_eq!((capture.id.as_str(), jobs), ("cap_1", vec![id.clone()]));
-                assert!(!file_unreferenced, "cap_2 still has the bytes");
+        for db in TestDatabase::both().await {
+            let (store, id) = store_with_job(&db, 1).await;
+            let twin = CaptureRecord {
+                id: "cap_2".into(),
+                tenant: "u".into(),
+                sha256: "00".into(),
+                format: "zip".into(),
+                bytes: 1,
+                summary: serde_json::json!({}),
+                created_at: 5,
+            };
+            store.put_capture(twin).await.unwrap();
+            // cap_1 has a job; cap_2 none, and only what was uploaded before the cutoff is idle.
+            assert_eq!(
+                store.idle_captures_before(6, 10).await.unwrap(),
+                [("cap_2".to_string(), "u".to_string())]
+            );
+            assert!(store.idle_captures_before(5, 10).await.unwrap().is_empty());
+            let gone = |s: &SqlStore, t: &'static str, c: &'static str, idle| {
+                let s = s.clone();
+                async move { s.delete_capture(t, c, idle).await.unwrap() }
+            };
+            assert_eq!(gone(&store, "u", "cap_1", false).await, CaptureDeletion::NotFound);
+            assert_eq!(
+                gone(&store, "t", "cap_1", false).await,
+                CaptureDeletion::InUse(vec![id.clone()])
+            );
+            store.claim("w", 1, 10).await.unwrap().unwrap();
+            let done = Finish::Succeeded { artifacts: vec![] };
+            store.finish(&id, 1, done, 11).await.unwrap().unwrap();
+            // A finished job does not block a delete, but it keeps an expiry off.
+            assert_eq!(
+                gone(&store, "t", "cap_1", true).await,
+                CaptureDeletion::InUse(vec![id.clone()])
+            );
+            match gone(&store, "t", "cap_1", false).await {
+                CaptureDeletion::Deleted {
+                    capture,
+                    jobs,
+                    file_unreferenced,
+                } => {
+                    assert_eq!((capture.id.as_str(), jobs), ("cap_1", vec![id.clone()]));
+                    assert!(!file_unreferenced, "cap_2 still has the bytes");
+                }
+                other => panic!("{other:?}"),
             }
-            other => panic!("{other:?}"),
+            assert_eq!(store.get_job("t", &id).await.unwrap(), None);
+            assert!(store.events_after(&id, 0, 10).await.unwrap().is_empty());
+            assert!(matches!(
+                gone(&store, "u", "cap_2", true).await,
+                CaptureDeletion::Deleted { jobs, file_unreferenced: true, .. } if jobs.is_empty()
+            ));
+            assert_eq!(store.get_capture("u", "cap_2").await.unwrap(), None);
         }
-        assert_eq!(store.get_job("t", &id).await.unwrap(), None);
-        assert!(store.events_after(&id, 0, 10).await.unwrap().is_empty());
-        assert!(matches!(
-            gone(&store, "u", "cap_2", true).await,
-            CaptureDeletion::Deleted { jobs, file_unreferenced: true, .. } if jobs.is_empty()
-        ));
-        assert_eq!(store.get_capture("u", "cap_2").await.unwrap(), None);
     }
 
     #[tokio::test]
     async fn retries_end_in_failed_and_keys_are_checked() {
-        let dir = tempfile::tempdir().unwrap();
-        let (store, id) = store_with_job(dir.path(), 2).await;
-        let err = JobFailure::new("job-internal", "the pipeline thread panicked", true);
-        for attempt in 1..=2 {
-            let a = store.claim("w", 1, 100 * attempt).await.unwrap().unwrap();
-            assert_eq!(a.attempt, attempt);
-            let retry = Finish::Retry {
-                error: err.clone(),
-                run_after: 0,
-            };
-            let events = store
-                .finish(&id, attempt, retry, 100 * attempt + 1)
-                .await
-                .unwrap()
-                .unwrap();
-            let expected = if attempt == 1 { "retry" } else { "terminal" };
-            assert_eq!(events.last().unwrap().kind, expected);
-        }
-        let job = store.get_job("t", &id).await.unwrap().unwrap();
-        assert_eq!(job.status, JobStatus::Failed);
-        assert_eq!(job.error, Some(err));
-        assert!(store.claim("w", 1, 1000).await.unwrap().is_none());
+        for db in TestDatabase::both().await {
+            let (store, id) = store_with_job(&db, 2).await;
+            let err = JobFailure::new("job-internal", "the pipeline thread panicked", true);
+            for attempt in 1..=2 {
+                let a = store.claim("w", 1, 100 * attempt).await.unwrap().unwrap();
+                assert_eq!(a.attempt, attempt);
+                let retry = Finish::Retry {
+                    error: err.clone(),
+                    run_after: 0,
+                };
+                let events = store
+                    .finish(&id, attempt, retry, 100 * attempt + 1)
+                    .await
+                    .unwrap()
+                    .unwrap();
+                let expected = if attempt == 1 { "retry" } else { "terminal" };
+                assert_eq!(events.last().unwrap().kind, expected);
+            }
+            let job = store.get_job("t", &id).await.unwrap().unwrap();
+            assert_eq!(job.status, JobStatus::Failed);
+            assert_eq!(job.error, Some(err));
+            assert!(store.claim("w", 1, 1000).await.unwrap().is_none());
 
-        let again = NewJob {
-            id: "job_2".into(),
+            let again = NewJob {
+                id: "job_2".into(),
+                tenant: "t".into(),
+                capture_id: "cap_1".into(),
+                request: test_request(),
+                threads: 1,
+                max_attempts: 1,
+                now: 5,
+            };
+            let same = store
+                .create_job(again.clone(), Some(("k".into(), "f1".into())))
+                .await
+                .unwrap();
+            assert!(matches!(same, CreateOutcome::Replayed(j) if j.id == "job_1"));
+            let other = store
+                .create_job(again, Some(("k".into(), "f2".into())))
+                .await
+                .unwrap();
+            assert_eq!(other, CreateOutcome::KeyReused);
+        }
+    }
+
+    /// Many claimers at once, each with its own pool as separate hosts have: every job is taken exactly
+    /// once, and the stage times of a job come back in the order its stages finished.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn concurrent_claimers_take_each_job_once() {
+        for db in TestDatabase::both().await {
+            let (store, first) = store_with_job(&db, 1).await;
+            for i in 2..=24 {
+                let job = NewJob {
+                    id: format!("job_{i}"),
+                    tenant: "t".into(),
+                    capture_id: "cap_1".into(),
+                    request: test_request(),
+                    threads: 1,
+                    max_attempts: 1,
+                    now: i,
+                };
+                assert!(matches!(
+                    store.create_job(job, None).await.unwrap(),
+                    CreateOutcome::Created(_)
+                ));
+            }
+            let mut hosts = Vec::new();
+            for h in 0..6 {
+                let host = db.open().await;
+                hosts.push(tokio::spawn(async move {
+                    let mut mine = Vec::new();
+                    while let Some(job) = host.claim(&format!("host-{h}"), 1, 100).await.unwrap() {
+                        assert_eq!(job.lease_owner.as_deref(), Some(format!("host-{h}").as_str()));
+                        mine.push(job.id);
+                    }
+                    mine
+                }));
+            }
+            let mut claimed = Vec::new();
+            for h in hosts {
+                claimed.extend(h.await.unwrap());
+            }
+            claimed.sort();
+            let mut expected: Vec<String> = (1..=24).map(|i| format!("job_{i}")).collect();
+            expected.sort();
+            assert_eq!(claimed, expected, "{}", db.name);
+
+            for (stage, seconds) in [("templates", 1.5), ("curves2d", 0.25), ("curves", 2.0)] {
+                assert!(store.stage_finished(&first, 1, stage, seconds).await.unwrap());
+                // Stages are ordered by when they finished, to the millisecond.
+                tokio::time::sleep(std::time::Duration::from_millis(3)).await;
+            }
+            assert!(
+                !store.stage_finished(&first, 2, "pose", 1.0).await.unwrap(),
+                "fenced"
+            );
+            let job = store.get_job("t", &first).await.unwrap().unwrap();
+            assert_eq!(
+                job.stage_seconds,
+                [
+                    ("templates".to_string(), 1.5),
+                    ("curves2d".into(), 0.25),
+                    ("curves".into(), 2.0)
+                ],
+                "{}",
+                db.name
+            );
+        }
+    }
+
+    /// On PostgreSQL another host hears of queued jobs, new events and deletions, at commit; SQLite has
+    /// no listener (its one host announces in process).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn other_hosts_hear_of_queued_jobs_events_and_deletions() {
+        use std::time::Duration;
+        let sqlite = TestDatabase::sqlite();
+        assert!(sqlite.open().await.listen().await.unwrap().is_none());
+        let db = TestDatabase::postgres().await.unwrap();
+        let api = db.open().await;
+        let mut heard = api.listen().await.unwrap().unwrap();
+        let (worker, first) = store_with_job(&db, 2).await;
+        // Other tests' schemas share the database's channels, and their jobs' ids: this one is unique.
+        let id = format!("job_{}", uuid::Uuid::new_v4().simple());
+        let job = NewJob {
+            id: id.clone(),
             tenant: "t".into(),
             capture_id: "cap_1".into(),
             request: test_request(),
@@ -1149,15 +1306,33 @@ mod tests {
             max_attempts: 1,
             now: 5,
         };
-        let same = store
-            .create_job(again.clone(), Some(("k".into(), "f1".into())))
+        worker.create_job(job, None).await.unwrap();
+        assert!(worker.delete_job("t", &first).await.unwrap());
+        // Skip what is not about our job.
+        let mut next = async || loop {
+            let s = tokio::time::timeout(Duration::from_secs(10), heard.recv())
+                .await
+                .expect("a notification in time")
+                .expect("the listener runs");
+            match &s {
+                Signal::Queued { job_id } | Signal::Events { job_id } | Signal::Deleted { job_id }
+                    if job_id != &id =>
+                {
+                    continue;
+                }
+                _ => return s,
+            }
+        };
+        // The job's creation: its queued event, and the queue.
+        assert_eq!(next().await, Signal::Events { job_id: id.clone() });
+        assert_eq!(next().await, Signal::Queued { job_id: id.clone() });
+        let claimed = worker.claim("w", 1, 10).await.unwrap().unwrap();
+        worker
+            .append_event(&id, claimed.attempt, "progress", serde_json::json!({}), 11)
             .await
             .unwrap();
-        assert!(matches!(same, CreateOutcome::Replayed(j) if j.id == "job_1"));
-        let other = store
-            .create_job(again, Some(("k".into(), "f2".into())))
-            .await
-            .unwrap();
-        assert_eq!(other, CreateOutcome::KeyReused);
+        assert_eq!(next().await, Signal::Events { job_id: id.clone() });
+        assert!(api.delete_job("t", &id).await.unwrap());
+        assert_eq!(next().await, Signal::Deleted { job_id: id.clone() });
     }
 }
