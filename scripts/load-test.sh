@@ -8,12 +8,13 @@
 # and the job on the worker, its events reaching the API by LISTEN/NOTIFY.
 # Needs: wrk (apt-get install -y wrk), curl, python3, psql for postgres. Loopback only; bounded in time.
 # Usage: scripts/load-test.sh   (env: STORES="sqlite postgres" PG_URL=postgres://postgres@127.0.0.1:5432/test
-#        FRAMES=1500 DURATION=20s CONNECTIONS=32 SUBSCRIBERS=100 BIN=target/release/recmv)
+#        PRESET=high FRAMES=1500 DURATION=20s CONNECTIONS=32 SUBSCRIBERS=100 BIN=target/release/recmv)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 STORES=${STORES:-sqlite postgres}
 PG_URL=${PG_URL:-postgres://postgres@127.0.0.1:5432/test}
+PRESET=${PRESET:-high}
 FRAMES=${FRAMES:-1500}
 DURATION=${DURATION:-20s}
 CONNECTIONS=${CONNECTIONS:-32}
@@ -42,37 +43,18 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# A capture of FRAMES frames of 64x48: black images, a person-shaped patch of upper clothes and pants.
-python3 - "$WORK/capture.zip" "$FRAMES" <<'PY'
-import json, math, struct, sys, zipfile, zlib
-out, n = sys.argv[1], int(sys.argv[2])
-w, h = 64, 48
-def png(width, height, channels, pixel):
-    rows = b"".join(b"\x00" + b"".join(pixel(x, y) for x in range(width)) for y in range(height))
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-    color = 2 if channels == 3 else 0
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, color, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b"")
-image = png(w, h, 3, lambda x, y: b"\x5a\x5a\x5a")
-parsing = png(w, h, 1, lambda x, y: bytes([4 if 24 <= x < 40 and 8 <= y < 24 else 6 if 24 <= x < 40 and 24 <= y < 40 else 0]))
-frames = []
+# A synthetic capture of FRAMES frames of 64x64 (the truth in gt/ left out): one the upload's capture check
+# accepts, as a hand-drawn patch of clothes no longer is.
+"$BIN" synth --out "$WORK/synth" --frames "$FRAMES" --size 64 --garments long_sleeve_upper,long_pants > /dev/null
+python3 - "$WORK/synth" "$WORK/capture.zip" <<'PY'
+import os, sys, zipfile
+src, out = sys.argv[1], sys.argv[2]
 with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
-    for i in range(n):
-        z.writestr(f"frames/{i:06d}.png", image)
-        z.writestr(f"parsing/{i:06d}.png", parsing)
-        pose = [0.0] * 72
-        pose[0] = math.pi
-        pose[16 * 3 + 2] = -0.3 * math.sin(i / 10.0)
-        frames.append({"image": f"frames/{i:06d}.png", "parsing": f"parsing/{i:06d}.png",
-                       "pose": pose, "trans": [0.0, 0.0, 3.0]})
-    z.writestr("capture.json", json.dumps({
-        "format": "recmv-capture/1", "fps": 25, "image_size": [w, h],
-        "camera": {"fx": 60.0, "fy": 60.0, "cx": 32.0, "cy": 24.0},
-        "body": {"model": "open-body-v1", "betas": [0.0] * 10},
-        "parsing": {"scheme": "atr"},
-        "garments": ["long_sleeve_upper", "long_pants"],
-        "frames": frames}))
+    for root, _, files in os.walk(src):
+        for f in files:
+            rel = os.path.relpath(os.path.join(root, f), src)
+            if not rel.startswith("gt" + os.sep):
+                z.write(os.path.join(root, f), rel)
 PY
 
 # Starts `recmv serve ARGS...` with its output in $WORK/NAME.*; sets STARTED to the address it listens on.
@@ -121,11 +103,11 @@ run_store() {
     CAP=$(curl -sf -X POST -H 'content-type: application/zip' --data-binary @"$WORK/capture.zip" "$BASE/v1/captures" |
         python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
     JOB=$(curl -sf -X POST -H 'content-type: application/json' \
-        -d "{\"capture_id\":\"$CAP\",\"preset\":\"high\",\"threads\":1}" "$BASE/v1/jobs" |
+        -d "{\"capture_id\":\"$CAP\",\"preset\":\"$PRESET\",\"threads\":1}" "$BASE/v1/jobs" |
         python3 -c 'import json,sys; print(json.load(sys.stdin)["id"])')
     status() { curl -sf "$BASE/v1/jobs/$JOB" | python3 -c 'import json,sys; print(json.load(sys.stdin)["status"])'; }
     for _ in $(seq 1 100); do [ "$(status)" = running ] && break; sleep 0.1; done
-    echo "$store: capture $CAP ($FRAMES frames), job $JOB: $(status)"
+    echo "$store: capture $CAP ($FRAMES frames of 64x64), job $JOB: $(status)"
 
     for i in $(seq 1 "$SUBSCRIBERS"); do
         curl -sN --max-time 600 "$BASE/v1/jobs/$JOB/events" > "$run/sse-$i.txt" &
