@@ -357,12 +357,15 @@ impl<'a> LoopContext<'a> {
     /// Poses and translations (captured plus corrections) of `batch`, as tensors `[b, 72]`, `[b, 3]`.
     fn batch_poses(&self, motion: &Motion, batch: &[usize]) -> (Tensor<2>, Tensor<2>) {
         let rows = |t: usize| {
+            let captured = (
+                self.captured_pose.clone().narrow(0, t, 1),
+                self.captured_trans.clone().narrow(0, t, 1),
+            );
+            if !self.options.refine_pose {
+                return captured;
+            }
             let (dp, dt) = motion.corrections(t, 1);
-            let keep = if self.options.refine_pose { 1.0 } else { 0.0 };
-            (
-                self.captured_pose.clone().narrow(0, t, 1) + dp.mul_scalar(keep),
-                self.captured_trans.clone().narrow(0, t, 1) + dt.mul_scalar(keep),
-            )
+            (captured.0 + dp, captured.1 + dt)
         };
         let (p, t): (Vec<_>, Vec<_>) = batch.iter().map(|&t| rows(t)).unzip();
         (Tensor::cat(p, 0), Tensor::cat(t, 0))
@@ -443,14 +446,16 @@ impl<'a> LoopContext<'a> {
 
     /// Frame `t`'s pose and translation under the plain motion.
     fn plain_pose(&self, plain: &Motion, t: usize) -> ([f32; POSE_LEN], [f32; 3]) {
+        let (pose, trans) = self.scene.captured[t];
+        if !self.options.refine_pose {
+            return (pose, trans);
+        }
         let (dp, dt) = plain.corrections(t, 1);
         let (dp, dt) = (dp.into_data().try_to_vec::<f32>().unwrap_or_default(), values(dt));
-        let (pose, trans) = &self.scene.captured[t];
-        let keep = if self.options.refine_pose { 1.0 } else { 0.0 };
         let dt = dt.first().copied().unwrap_or([0.0; 3]);
         (
-            std::array::from_fn(|k| pose[k] + keep * dp.get(k).copied().unwrap_or(0.0)),
-            std::array::from_fn(|k| trans[k] + keep * dt[k]),
+            std::array::from_fn(|k| pose[k] + dp.get(k).copied().unwrap_or(0.0)),
+            std::array::from_fn(|k| trans[k] + dt[k]),
         )
     }
 
