@@ -95,10 +95,37 @@ struct Design {
     /// For dresses and skirts: the height where the body slice ends and the hanging tube starts,
     /// and the hem height of the tube.
     tube: Option<(f32, f32)>,
+    /// For bottoms: the height about which the ease tapers to the waistband's, which lies on the skin; the
+    /// taper ends at an upper garment's hem, so the band is under the top wherever one covers it.
+    waistband: Option<f32>,
+}
+
+/// How far a waistband stands off the skin: less than any upper garment's ease, so that where a top
+/// hangs over the waist the band is under it, as it is worn.
+const WAISTBAND_EASE: f32 = 0.004;
+/// Height over which a bottom's ease tapers from its own to the waistband's.
+const WAISTBAND_TAPER: f32 = 0.03;
+
+/// The ease at height `y`: a bottom's own below its waistband, the band's above, smooth between.
+fn vertex_ease(ease: f32, waistband: Option<f32>, y: f32) -> f32 {
+    let Some(band) = waistband else {
+        return ease;
+    };
+    let t = ((y - band) / WAISTBAND_TAPER + 0.5).clamp(0.0, 1.0);
+    let smooth = t * t * (3.0 - 2.0 * t);
+    ease + (WAISTBAND_EASE - ease) * smooth
+}
+
+/// Where a bottom's waist sits on the body: three quarters of the way from the pelvis joint to spine1,
+/// a little below the top of the hip bones that spine1 marks, where mid-rise trousers and skirts sit.
+/// Under a top nothing shows the waist, so this is all that places it.
+fn bottom_waist_y(pelvis: [f32; 3], spine1: [f32; 3]) -> f32 {
+    pelvis[1] + 0.75 * (spine1[1] - pelvis[1])
 }
 
 fn design(g: GarmentType, l: &Landmarks) -> Design {
     let pelvis = l.joint("pelvis");
+    let spine1 = l.joint("spine1");
     let spine3 = l.joint("spine3");
     let neck = l.joint("neck");
     let (ls, rs) = (l.joint("left_shoulder"), l.joint("right_shoulder"));
@@ -121,11 +148,13 @@ fn design(g: GarmentType, l: &Landmarks) -> Design {
             cut_y - p[1]
         }) as CutFn
     };
-    // The waist line shared by an upper garment's hem and a bottom garment's waist.
+    // An upper garment's hem; a bottom's waist is higher, under the top's hem when both are worn.
     let waist_y = pelvis[1] - 0.01;
     let hem = move |keep_up: bool| -> CutFn {
         Box::new(move |p: [f32; 3]| if keep_up { p[1] - waist_y } else { waist_y - p[1] })
     };
+    let bottom_waist = bottom_waist_y(pelvis, spine1);
+    let waist = move || -> CutFn { Box::new(move |p: [f32; 3]| bottom_waist - p[1]) };
     let cuff = |shoulder: [f32; 3], elbow: [f32; 3], wrist: [f32; 3], long: bool| -> CutFn {
         if long {
             let c = lerp3(elbow, wrist, 0.8);
@@ -182,6 +211,7 @@ fn design(g: GarmentType, l: &Landmarks) -> Design {
                 cuts,
                 anchor: add(chest, [0.0, 0.0, -0.12]),
                 tube: None,
+                waistband: None,
             }
         }
         GarmentType::NoSleeveUpper => Design {
@@ -193,6 +223,7 @@ fn design(g: GarmentType, l: &Landmarks) -> Design {
             ],
             anchor: add(chest, [0.0, 0.0, -0.12]),
             tube: None,
+            waistband: None,
         },
         GarmentType::Tube => {
             let top = spine3[1] - 0.01;
@@ -203,6 +234,7 @@ fn design(g: GarmentType, l: &Landmarks) -> Design {
                 ],
                 anchor: add(lerp3(pelvis, spine3, 0.5), [0.0, 0.0, -0.12]),
                 tube: None,
+                waistband: None,
             }
         }
         GarmentType::Dress => {
@@ -216,29 +248,32 @@ fn design(g: GarmentType, l: &Landmarks) -> Design {
                 ],
                 anchor: add(chest, [0.0, 0.0, -0.12]),
                 tube: Some((hip_y, lerp3(lk, la, 0.15)[1])),
+                waistband: None,
             }
         }
         GarmentType::Skirt => {
             let hip_y = waist_y - 0.06;
             Design {
                 cuts: vec![
-                    (c(UpperBottom), hem(false)),
+                    (c(UpperBottom), waist()),
                     (c(BottomCurve), Box::new(move |p: [f32; 3]| p[1] - hip_y)),
                 ],
                 anchor: add(lerp3(pelvis, [0.0, hip_y, pelvis[2]], 0.5), [0.0, 0.0, -0.12]),
                 tube: Some((hip_y, lerp3(lh, lk, 0.85)[1])),
+                waistband: Some(waist_y - 0.5 * WAISTBAND_TAPER),
             }
         }
         GarmentType::LongPants | GarmentType::ShortPants => {
             let long = g == GarmentType::LongPants;
             Design {
                 cuts: vec![
-                    (c(UpperBottom), hem(false)),
+                    (c(UpperBottom), waist()),
                     (c(LeftPant), pant(lh, lk, la, long, true)),
                     (c(RightPant), pant(rh, rk, ra, long, false)),
                 ],
                 anchor: lerp3(lh, lk, 0.3),
                 tube: None,
+                waistband: Some(waist_y - 0.5 * WAISTBAND_TAPER),
             }
         }
     }
@@ -252,6 +287,7 @@ pub fn make_template(
 ) -> Result<Template, TemplateError> {
     for name in [
         "pelvis",
+        "spine1",
         "spine3",
         "neck",
         "left_shoulder",
@@ -270,7 +306,7 @@ pub fn make_template(
     let offset: Vec<[f32; 3]> = rest
         .iter()
         .zip(&normals)
-        .map(|(p, n)| add(*p, scale(*n, e)))
+        .map(|(p, n)| add(*p, scale(*n, vertex_ease(e, d.waistband, p[1]))))
         .collect();
 
     // Which cut is the tightest at each vertex tells, later, which curve a boundary loop is.
@@ -352,7 +388,9 @@ pub fn make_template(
         loop_label.remove(&hip_loop);
         loop_label.insert(bottom, CurveName::BottomCurve);
     }
-    push_outside_body(&mut mesh.vertices, rest, &normals, 0.5 * e);
+    push_outside_body(&mut mesh.vertices, rest, &normals, |p| {
+        0.5 * vertex_ease(e, d.waistband, p[1])
+    });
     for (lp, name) in loop_label {
         curves.push((name, lp));
     }
@@ -453,8 +491,13 @@ fn hang_tube(
 
 /// Where the offset surface folds into the body (inner thighs of heavy bodies, armpits), moves vertices
 /// back out along the nearest body normal, so the cloth never starts inside the skin.
-fn push_outside_body(points: &mut [[f32; 3]], body: &[[f32; 3]], normals: &[[f32; 3]], clearance: f32) {
-    Skin::with_normals(body, normals).push_out(points, clearance);
+fn push_outside_body(
+    points: &mut [[f32; 3]],
+    body: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    clearance: impl Fn([f32; 3]) -> f32,
+) {
+    Skin::with_normals(body, normals).push_out_by(points, clearance);
 }
 
 /// The subject's skin as cloth sees it: a garment vertex must stay outside it.
@@ -481,6 +524,11 @@ impl Skin {
     /// Moves points closer than `clearance` (metres) to the skin, or inside it, out along the nearest
     /// skin vertex's normal; three rounds, since a move can bring a point nearer another part.
     pub fn push_out(&self, points: &mut [[f32; 3]], clearance: f32) {
+        self.push_out_by(points, |_| clearance);
+    }
+
+    /// `push_out` with a clearance that depends on where the point is.
+    pub fn push_out_by(&self, points: &mut [[f32; 3]], clearance: impl Fn([f32; 3]) -> f32) {
         for _ in 0..3 {
             for p in points.iter_mut() {
                 let Some((i, _)) = self.grid.nearest(*p) else {
@@ -488,8 +536,9 @@ impl Skin {
                 };
                 let n = self.normals[i as usize];
                 let d = crate::geometry::mesh::dot(sub(*p, self.vertices[i as usize]), n);
-                if d < clearance {
-                    *p = add(*p, scale(n, clearance - d));
+                let c = clearance(*p);
+                if d < c {
+                    *p = add(*p, scale(n, c - d));
                 }
             }
         }

@@ -102,6 +102,15 @@ fn curves_sit_where_their_names_say() {
                 CurveName::RightCuff => assert!(c[0] < j("right_shoulder")[0] + 0.05),
                 CurveName::LeftPant => assert!(c[0] > 0.0 && c[1] < j("left_hip")[1]),
                 CurveName::RightPant => assert!(c[0] < 0.0 && c[1] < j("right_hip")[1]),
+                // A top's hem near the pelvis; a bottom's waist above it, under the top's hem, below the
+                // top of the hip bones (spine1).
+                CurveName::UpperBottom if t.garment_type.is_bottom() => {
+                    assert!(
+                        c[1] > j("pelvis")[1] + 0.03 && c[1] < j("spine1")[1],
+                        "{} waist at {c:?}",
+                        t.garment_type
+                    )
+                }
                 CurveName::UpperBottom => assert!((c[1] - j("pelvis")[1]).abs() < 0.05),
                 CurveName::BottomCurve | CurveName::Opening => {}
             }
@@ -200,4 +209,51 @@ fn save_and_load_round_trip_and_reject_a_broken_curve_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("do not match"), "{e}");
+}
+
+/// Where a top hangs over a bottom's waist, the bottom's waistband is the inner layer: every band vertex
+/// is nearer the skin than any of the top's at those heights, as the garments are worn.
+#[test]
+fn a_bottoms_waistband_lies_under_a_tops_hem() {
+    let b = body();
+    let shaped = b.shaped(&[0.0; 10]).unwrap();
+    let waist_of = |t: &crate::garment::Template| -> f32 {
+        let l = t.curve(CurveName::UpperBottom).unwrap();
+        l.iter().map(|&v| t.mesh.vertices[v as usize][1]).sum::<f32>() / l.len() as f32
+    };
+    for bottom in [
+        GarmentType::LongPants,
+        GarmentType::ShortPants,
+        GarmentType::Skirt,
+    ] {
+        let bt = make_template(b, &shaped, bottom).unwrap();
+        for top in [GarmentType::ShortSleeveUpper, GarmentType::LongSleeveUpper] {
+            let tt = make_template(b, &shaped, top).unwrap();
+            let (low, high) = (waist_of(&tt) + 0.01, waist_of(&bt) - 0.005);
+            assert!(low < high, "{bottom} under {top}: no overlap ({low} .. {high})");
+            let in_band = |t: &crate::garment::Template| -> Vec<[f32; 3]> {
+                t.mesh
+                    .vertices
+                    .iter()
+                    .copied()
+                    .filter(|v| v[1] > low && v[1] < high)
+                    .collect()
+            };
+            let (bv, tv) = (in_band(&bt), in_band(&tt));
+            assert!(
+                !bv.is_empty() && !tv.is_empty(),
+                "{bottom} under {top}: empty band"
+            );
+            let farthest_band = outside_distances(&bv, &shaped.vertices, &b.faces)
+                .into_iter()
+                .fold(0.0f32, f32::max);
+            let nearest_top = outside_distances(&tv, &shaped.vertices, &b.faces)
+                .into_iter()
+                .fold(f32::INFINITY, f32::min);
+            assert!(
+                farthest_band + 0.003 < nearest_top,
+                "{bottom} under {top}: band up to {farthest_band} m off the skin, top from {nearest_top} m"
+            );
+        }
+    }
 }

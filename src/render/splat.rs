@@ -42,6 +42,17 @@ pub struct SplatOptions {
     pub near: f32,
 }
 
+/// Depth tolerance, world units, of a garment's splat against another garment: cloth worn under cloth
+/// lies a few millimetres inside it (a waistband under a top's hem), which the body's tolerance would
+/// count as seen.
+pub const LAYER_TOLERANCE: f32 = 2e-3;
+
+/// The occluder depth a garment's splat is tested against at one pixel, from the body's depth there and
+/// the nearest other garment's: that garment moved forward so only `LAYER_TOLERANCE` applies to it.
+pub fn layered_occluder(body: f32, garment: f32, options: &SplatOptions) -> f32 {
+    body.min(garment - (options.depth_tolerance - LAYER_TOLERANCE).max(0.0))
+}
+
 impl Default for SplatOptions {
     fn default() -> Self {
         Self {

@@ -9,13 +9,14 @@ use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::relu;
+use serde::{Deserialize, Serialize};
 
 use crate::body::POSE_LEN;
 use crate::metrics::SplitMix64;
 use crate::recon::surface::net::{Dense, ENCODED, Normalization, encode, normals};
 
 /// Sizes of the deformation network and its codes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FieldConfig {
     pub width: usize,
     pub hidden_layers: usize,
@@ -60,6 +61,19 @@ pub struct Motion {
     pub pose: Param<Tensor<2>>,
     pub trans: Param<Tensor<2>>,
     pub frames: usize,
+}
+
+/// A trained motion's plain values, for the dynamics stage's checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotionWeights {
+    pub config: FieldConfig,
+    pub frames: usize,
+    /// Per layer, input to output: the weight `[inputs, outputs]` row-major, then the bias.
+    pub layers: Vec<(Vec<f32>, Vec<f32>)>,
+    /// `[garments * frames, code_size]` row-major, and the corrections' coefficients `[k, 72]`, `[k, 3]`.
+    pub codes: Vec<f32>,
+    pub pose: Vec<f32>,
+    pub trans: Vec<f32>,
 }
 
 /// DCT frequencies the pose corrections span over `frames`: a sixth of them (REC-MV's smoothness keeps
@@ -137,6 +151,69 @@ impl Motion {
         }
     }
 
+    pub fn to_weights(&self, config: FieldConfig) -> MotionWeights {
+        let plain = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        let plain1 = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        MotionWeights {
+            config,
+            frames: self.frames,
+            layers: self
+                .hidden
+                .iter()
+                .chain(std::iter::once(&self.output))
+                .map(|l| (plain(l.weight.val()), plain1(l.bias.val())))
+                .collect(),
+            codes: plain(self.codes.val()),
+            pose: plain(self.pose.val()),
+            trans: plain(self.trans.val()),
+        }
+    }
+
+    /// The motion `weights` hold, for `garments` garments; `None` when their sizes do not fit.
+    pub fn from_weights(weights: &MotionWeights, garments: usize, device: &Device) -> Option<Self> {
+        let config = &weights.config;
+        let frames = weights.frames;
+        let k = correction_frequencies(frames);
+        let widths: Vec<usize> = std::iter::once(ENCODED + config.code_size)
+            .chain(std::iter::repeat_n(config.width, config.hidden_layers))
+            .chain(std::iter::once(3))
+            .collect();
+        let fits = weights.layers.len() == config.hidden_layers + 1
+            && weights
+                .layers
+                .iter()
+                .zip(widths.windows(2))
+                .all(|((w, b), io)| w.len() == io[0] * io[1] && b.len() == io[1])
+            && weights.codes.len() == garments * frames * config.code_size
+            && weights.pose.len() == k * POSE_LEN
+            && weights.trans.len() == k * 3;
+        if !fits {
+            return None;
+        }
+        let mut layers: Vec<Dense> = weights
+            .layers
+            .iter()
+            .zip(widths.windows(2))
+            .map(|((w, b), io)| Dense {
+                weight: param(w.clone(), [io[0], io[1]], device),
+                bias: Param::from_tensor(Tensor::from_data(TensorData::new(b.clone(), [io[1]]), device)),
+            })
+            .collect();
+        let output = layers.pop()?;
+        Some(Self {
+            hidden: layers,
+            output,
+            codes: param(
+                weights.codes.clone(),
+                [garments * frames, config.code_size],
+                device,
+            ),
+            pose: param(weights.pose.clone(), [k, POSE_LEN], device),
+            trans: param(weights.trans.clone(), [k, 3], device),
+            frames,
+        })
+    }
+
     /// Offsets in metres `[n, 3]` of canonical `points` (encoded in `box_`) for one garment and frame.
     pub fn offsets(&self, points: &[[f32; 3]], box_: &Normalization, code_row: usize) -> Tensor<2> {
         let device = self.codes.val().device();
@@ -207,6 +284,52 @@ mod tests {
                 assert!((d - want).abs() < 1e-5, "({i}, {j}): {d}");
             }
         }
+    }
+
+    /// Saved weights restore the same offsets and corrections, and weights of other sizes restore nothing.
+    #[test]
+    fn weights_round_trip() {
+        let device = Device::flex();
+        let config = FieldConfig::default();
+        let mut motion = Motion::new(&config, 2, 12, 5, &device);
+        // A trained-looking last layer and pose, so the comparison sees more than zeros.
+        motion.output.weight = param(
+            normals(&mut SplitMix64::new(9), config.width * 3, 0.1),
+            [config.width, 3],
+            &device,
+        );
+        let k = correction_frequencies(12);
+        motion.pose = param(
+            normals(&mut SplitMix64::new(4), k * POSE_LEN, 0.01),
+            [k, POSE_LEN],
+            &device,
+        );
+        let saved = motion.to_weights(config);
+        let back = Motion::from_weights(&saved, 2, &device).unwrap();
+        let box_ = Normalization {
+            center: [0.0; 3],
+            scale: 0.8,
+        };
+        let points: Vec<[f32; 3]> = (0..20).map(|i| [0.03 * i as f32 - 0.3, -0.2, 0.05]).collect();
+        let values = |m: &Motion| {
+            let mut v = m
+                .offsets(&points, &box_, 17)
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            v.extend(m.corrections(0, 12).0.into_data().try_to_vec::<f32>().unwrap());
+            v
+        };
+        let (a, b) = (values(&motion), values(&back));
+        assert!(
+            a.iter().any(|x| x.abs() > 1e-3),
+            "the comparison would be of zeros"
+        );
+        assert_eq!(a, b);
+        assert!(Motion::from_weights(&saved, 3, &device).is_none());
+        let mut narrower = saved.clone();
+        narrower.config.width = 32;
+        assert!(Motion::from_weights(&narrower, 2, &device).is_none());
     }
 
     /// Fresh codes carry no frequency above the lowest fifth, and a fresh network moves points by less

@@ -11,7 +11,7 @@ use burn::prelude::*;
 use burn::tensor::{Int, TensorData};
 use rayon::prelude::*;
 
-use super::field::{FieldConfig, Motion, dct_basis};
+use super::field::{FieldConfig, Motion, MotionWeights, dct_basis};
 use super::kinematics::{Skeleton, skin};
 use crate::body::{BodyModel, NUM_JOINTS, POSE_LEN, ShapedBody, WeightSource};
 use crate::camera::Camera;
@@ -20,7 +20,7 @@ use crate::metrics::SplitMix64;
 use crate::recon::surface::consistency::Views;
 use crate::recon::surface::igr::cosine_rate;
 use crate::recon::surface::net::Normalization;
-use crate::render::splat::{SplatError, SplatOptions, silhouette_loss};
+use crate::render::splat::{SplatError, SplatOptions, layered_occluder, silhouette_loss};
 use crate::render::{MeshView, RasterOptions, RenderError, rasterize_world};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -138,6 +138,8 @@ pub struct Motions {
     pub offsets: Vec<Vec<Vec<[f32; 3]>>>,
     /// Mean mask loss over the batch per iteration.
     pub history: Vec<f64>,
+    /// What the offsets and poses were computed from (None: the unmoved meshes).
+    pub weights: Option<MotionWeights>,
 }
 
 impl Scene<'_> {
@@ -152,14 +154,8 @@ impl Scene<'_> {
         }
     }
 
-    /// One box around every garment: the shared network reads all of them in one space.
-    fn normalization(&self) -> Normalization {
-        let all: Vec<[f32; 3]> = self
-            .garments
-            .iter()
-            .flat_map(|g| g.mesh.vertices.iter().copied())
-            .collect();
-        Normalization::around(&all, 0.1)
+    fn meshes(&self) -> Vec<&Mesh> {
+        self.garments.iter().map(|g| g.mesh).collect()
     }
 
     /// Per garment, the captured poses' posing of the registered mesh (no offsets): where the loop starts.
@@ -172,6 +168,7 @@ impl Scene<'_> {
                 .map(|g| vec![vec![[0.0; 3]; g.mesh.vertices.len()]; self.frames()])
                 .collect(),
             history: Vec::new(),
+            weights: None,
         }
     }
 
@@ -304,7 +301,67 @@ pub fn optimize(
             return Err(DynamicsError::Cancelled);
         }
     }
-    Ok(loop_cx.motions(&motion.valid(), history))
+    let mut motions = evaluate(
+        &scene.meshes(),
+        &scene.captured,
+        &motion.valid(),
+        options.refine_pose,
+    );
+    motions.history = history;
+    motions.weights = Some(motion.valid().to_weights(options.field));
+    Ok(motions)
+}
+
+/// One box around every garment: the shared network reads all of them in one space.
+fn normalization(meshes: &[&Mesh]) -> Normalization {
+    let all: Vec<[f32; 3]> = meshes.iter().flat_map(|m| m.vertices.iter().copied()).collect();
+    Normalization::around(&all, 0.1)
+}
+
+/// The plain result of a trained `motion` on the garments `meshes` (in the order it was trained on):
+/// refined poses (the captured ones unless `refine_pose`) and every garment's offsets in every frame.
+pub fn evaluate(
+    meshes: &[&Mesh],
+    captured: &[([f32; POSE_LEN], [f32; 3])],
+    motion: &Motion,
+    refine_pose: bool,
+) -> Motions {
+    let frames = captured.len();
+    let box_ = normalization(meshes);
+    let (dp, dt) = motion.corrections(0, frames);
+    let dp = dp.into_data().try_to_vec::<f32>().unwrap_or_default();
+    let dt = dt.into_data().try_to_vec::<f32>().unwrap_or_default();
+    let corrected = |values: &[f32], i: usize| {
+        if refine_pose {
+            values.get(i).copied().unwrap_or(0.0)
+        } else {
+            0.0
+        }
+    };
+    let poses = captured
+        .iter()
+        .enumerate()
+        .map(|(t, (p, tr))| {
+            let pose = std::array::from_fn(|k| p[k] + corrected(&dp, t * POSE_LEN + k));
+            let trans = std::array::from_fn(|k| tr[k] + corrected(&dt, t * 3 + k));
+            (pose, trans)
+        })
+        .collect();
+    let offsets = meshes
+        .iter()
+        .enumerate()
+        .map(|(g, mesh)| {
+            (0..frames)
+                .map(|t| values(motion.offsets(&mesh.vertices, &box_, g * frames + t)))
+                .collect()
+        })
+        .collect();
+    Motions {
+        poses,
+        offsets,
+        history: Vec::new(),
+        weights: None,
+    }
 }
 
 /// What every iteration shares: the scene, the skeleton, the box, the edges and the constant tensors.
@@ -346,7 +403,7 @@ impl<'a> LoopContext<'a> {
             options,
             device: device.clone(),
             skeleton: scene.skeleton(),
-            normalization: scene.normalization(),
+            normalization: normalization(&scene.meshes()),
             edges: scene.garments.iter().map(|g| edges(g.mesh)).collect(),
             captured_pose: tensor2(poses, [frames, POSE_LEN], device),
             captured_trans: tensor2(trans, [frames, 3], device),
@@ -677,21 +734,25 @@ impl<'a> LoopContext<'a> {
                 .depth)
             })
             .collect::<Result<Vec<Vec<f32>>, RenderError>>()?;
-        let nearest = |skip: Option<usize>| -> Vec<f32> {
+        let nearest = |skip: usize| -> Vec<f32> {
             (0..width * height)
                 .map(|i| {
-                    (0..depths.len())
-                        .filter(|&m| m == 0 || Some(m - 1) != skip)
+                    let garment = (1..depths.len())
+                        .filter(|&m| m - 1 != skip)
                         .map(|m| depths[m][i])
-                        .fold(f32::INFINITY, f32::min)
+                        .fold(f32::INFINITY, f32::min);
+                    layered_occluder(depths[0][i], garment, &self.options.splat)
                 })
                 .collect()
         };
-        let all = nearest(None);
+        // The curves' visibility test has its own tolerance, against the nearest surface as drawn.
+        let all: Vec<f32> = (0..width * height)
+            .map(|i| depths.iter().map(|d| d[i]).fold(f32::INFINITY, f32::min))
+            .collect();
         let mut loss = 0.0;
         let mut gradients = Vec::with_capacity(worlds.len());
         for (g, world) in worlds.iter().enumerate() {
-            let depth = nearest(Some(g));
+            let depth = nearest(g);
             let mask = silhouette_loss(
                 camera,
                 width,
@@ -793,44 +854,6 @@ impl<'a> LoopContext<'a> {
                     gw[c] += jac[0][c] * d[0] + jac[1][c] * d[1];
                 }
             }
-        }
-    }
-
-    /// The plain result of a trained motion: refined poses and every garment's offsets in every frame.
-    fn motions(&self, motion: &Motion, history: Vec<f64>) -> Motions {
-        let frames = self.scene.frames();
-        let (dp, dt) = motion.corrections(0, frames);
-        let keep = self.options.refine_pose;
-        let dp = dp.into_data().try_to_vec::<f32>().unwrap_or_default();
-        let dt = dt.into_data().try_to_vec::<f32>().unwrap_or_default();
-        let poses = self
-            .scene
-            .captured
-            .iter()
-            .enumerate()
-            .map(|(t, (p, tr))| {
-                let pose = std::array::from_fn(|k| p[k] + if keep { dp[t * POSE_LEN + k] } else { 0.0 });
-                let trans = std::array::from_fn(|k| tr[k] + if keep { dt[t * 3 + k] } else { 0.0 });
-                (pose, trans)
-            })
-            .collect();
-        let offsets = self
-            .scene
-            .garments
-            .iter()
-            .enumerate()
-            .map(|(g, garment)| {
-                (0..frames)
-                    .map(|t| {
-                        values(motion.offsets(&garment.mesh.vertices, &self.normalization, g * frames + t))
-                    })
-                    .collect()
-            })
-            .collect();
-        Motions {
-            poses,
-            offsets,
-            history,
         }
     }
 }

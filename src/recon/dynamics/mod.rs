@@ -5,4 +5,5 @@ pub mod field;
 pub mod fit;
 pub mod kinematics;
 
-pub use fit::{DynamicsError, DynamicsOptions, GarmentInput, Motions, Scene, optimize};
+pub use field::MotionWeights;
+pub use fit::{DynamicsError, DynamicsOptions, GarmentInput, Motions, Scene, evaluate, optimize};

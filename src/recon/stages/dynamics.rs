@@ -8,7 +8,10 @@ use burn::prelude::Device;
 use rayon::prelude::*;
 
 use super::super::curves::stage::{observed_name, targets};
-use super::super::dynamics::{DynamicsError, GarmentInput, Motions, Scene, optimize};
+use super::super::dynamics::field::Motion;
+use super::super::dynamics::{
+    DynamicsError, GarmentInput, MotionWeights, Motions, Scene, evaluate, optimize,
+};
 use super::super::pipeline::ReconError;
 use super::super::report::{GarmentView, frame_ious};
 use super::super::runner::{Stage, StageCx, StageInfo};
@@ -61,7 +64,7 @@ fn curve_index(prepared: &Prepared, registered: &Registered) -> (Vec<CurveName>,
 impl Stage for Dynamics {
     type Input<'i> = (&'i Prepared, &'i Observed, &'i Registered);
     type Output = Moved;
-    const CHECKPOINT_VERSION: Option<u32> = None;
+    const CHECKPOINT_VERSION: Option<u32> = Some(1);
 
     fn run(
         &self,
@@ -130,6 +133,79 @@ impl Stage for Dynamics {
             motions: self.checked(cx, &scene, registered, motions),
         })
     }
+
+    fn checkpoint_key(&self, cx: &StageCx, (prepared, _, registered): &Self::Input<'_>) -> serde_json::Value {
+        serde_json::json!({
+            "garments": prepared.garments,
+            "options": format!("{:?}", cx.run.options.dynamics()),
+            "surface": format!("{:?}", cx.run.options.surface()),
+            "registered": meshes_digest(registered),
+        })
+    }
+    /// The trained network, codes and corrections (a few hundred kilobytes), not the offsets they give:
+    /// those are every vertex in every frame.
+    fn encode(&self, out: &Moved) -> Option<serde_json::Value> {
+        let weights = out.motions.as_ref().map(|m| (&m.weights, &m.history));
+        serde_json::to_value(SavedMotion {
+            kept: weights.is_some(),
+            weights: weights.and_then(|(w, _)| w.clone()),
+            history: weights.map(|(_, h)| h.clone()).unwrap_or_default(),
+        })
+        .ok()
+    }
+    fn decode(
+        &self,
+        cx: &StageCx,
+        (_, _, registered): &Self::Input<'_>,
+        saved: serde_json::Value,
+    ) -> Option<Result<Moved, ReconError>> {
+        let saved: SavedMotion = serde_json::from_value(saved).ok()?;
+        if !saved.kept {
+            return Some(Ok(Moved { motions: None }));
+        }
+        let weights = saved.weights?;
+        let garments = registered.templates.len();
+        let motion = Motion::from_weights(&weights, garments, &Device::flex())?;
+        let meshes: Vec<&crate::geometry::Mesh> = registered.templates.iter().map(|t| &t.mesh).collect();
+        let captured: Vec<_> = cx.run.capture.frames.iter().map(|f| (f.pose, f.trans)).collect();
+        if captured.len() != weights.frames {
+            return None;
+        }
+        let refine = cx.run.options.dynamics().is_some_and(|o| o.refine_pose);
+        let mut motions = evaluate(&meshes, &captured, &motion, refine);
+        motions.history = saved.history;
+        motions.weights = Some(weights);
+        Some(Ok(Moved {
+            motions: Some(motions),
+        }))
+    }
+}
+
+/// The dynamics checkpoint: whether the motion was kept, and what it was computed from.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SavedMotion {
+    kept: bool,
+    weights: Option<MotionWeights>,
+    history: Vec<f64>,
+}
+
+/// A digest of the registered meshes, so a checkpoint stands only for the meshes it was fitted to.
+fn meshes_digest(registered: &Registered) -> String {
+    use sha2::{Digest, Sha256};
+    let mut hash = Sha256::new();
+    for t in &registered.templates {
+        for v in &t.mesh.vertices {
+            for c in v {
+                hash.update(c.to_le_bytes());
+            }
+        }
+        for f in &t.mesh.faces {
+            for i in f {
+                hash.update(i.to_le_bytes());
+            }
+        }
+    }
+    hash.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn views_width(views: &CaptureViews) -> usize {

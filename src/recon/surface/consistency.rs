@@ -26,7 +26,7 @@ use crate::geometry::Mesh;
 use crate::geometry::marching_cubes::MarchingCubesError;
 use crate::geometry::mesh::dot;
 use crate::metrics::SplitMix64;
-use crate::render::splat::{SplatError, SplatOptions, silhouette_loss};
+use crate::render::splat::{SplatError, SplatOptions, layered_occluder, silhouette_loss};
 use crate::render::{MeshView, RasterOptions, RenderError, rasterize_world};
 
 /// What the loop sees of the frames it fits to.
@@ -268,7 +268,7 @@ fn mask_gradients(
             .collect();
         let camera = views.camera(view);
         for g in 0..proxies.len() {
-            let depth = occluder_depth(views, view, proxies, &posed, g)?;
+            let depth = occluder_depth(views, view, proxies, &posed, g, &options.splat)?;
             let loss = silhouette_loss(
                 camera,
                 width,
@@ -291,31 +291,44 @@ fn mask_gradients(
     Ok((losses, gradients))
 }
 
-/// The camera depth of the body and of every garment but `garment`, per pixel.
+/// The occluder depth of the body and of every garment but `garment`, per pixel, the garments layered
+/// (`render::splat::layered_occluder`).
 fn occluder_depth(
     views: &dyn Views,
     view: usize,
     proxies: &[Proxy],
     posed: &[Posed],
     garment: usize,
+    splat: &SplatOptions,
 ) -> Result<Vec<f32>, ConsistencyError> {
     let (width, height) = views.size();
     let camera = views.camera(view);
-    let (body_vertices, body_faces) = views.body(view);
-    let mut meshes: Vec<MeshView> = vec![(body_vertices, body_faces)];
-    for (g, p) in proxies.iter().enumerate() {
-        if g != garment {
-            meshes.push((posed[g].0.as_slice(), p.mesh.faces.as_slice()));
-        }
+    let depth = |meshes: &[MeshView]| {
+        rasterize_world(
+            meshes,
+            |p| camera.screen(p),
+            width,
+            height,
+            &RasterOptions::default(),
+        )
+        .map(|r| r.depth)
+    };
+    let body = depth(&[views.body(view)])?;
+    let others: Vec<MeshView> = proxies
+        .iter()
+        .enumerate()
+        .filter(|(g, _)| *g != garment)
+        .map(|(g, p)| (posed[g].0.as_slice(), p.mesh.faces.as_slice()))
+        .collect();
+    if others.is_empty() {
+        return Ok(body);
     }
-    let raster = rasterize_world(
-        &meshes,
-        |p| camera.screen(p),
-        width,
-        height,
-        &RasterOptions::default(),
-    )?;
-    Ok(raster.depth)
+    let garments = depth(&others)?;
+    Ok(body
+        .iter()
+        .zip(&garments)
+        .map(|(&b, &g)| layered_occluder(b, g, splat))
+        .collect())
 }
 
 /// Floor of |∇f|² in a proxy's directions, so a flat spot of the SDF cannot send a vertex far.
