@@ -23,6 +23,7 @@ tags:
   - name: captures
   - name: jobs
   - name: operations
+  - name: dashboard
 paths:
   /healthz:
     get:
@@ -82,6 +83,63 @@ paths:
           content:
             application/yaml:
               schema: { type: object }
+  /:
+    get:
+      tags: [dashboard]
+      operationId: dashboard
+      summary: The dashboard (HTML), which uses this API with the key a person enters.
+      description: |
+        A static page (job list, job pages with live progress and the 3D viewer, uploads); it and its
+        files under `/dashboard/` hold no tenant's data and need no key. Each answer has a strong ETag
+        (the file's sha256, revalidated with `Cache-Control: no-cache`) and a Content-Security-Policy
+        that allows nothing from other origins.
+      security: []
+      parameters:
+        - { $ref: "#/components/parameters/IfNoneMatch" }
+      responses:
+        "200":
+          description: The page.
+          headers:
+            ETag: { $ref: "#/components/headers/ETag" }
+            Content-Security-Policy: { $ref: "#/components/headers/ContentSecurityPolicy" }
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            text/html:
+              schema: { type: string }
+        "304": { $ref: "#/components/responses/NotModified" }
+  /dashboard/{name}:
+    get:
+      tags: [dashboard]
+      operationId: dashboardFile
+      summary: One of the dashboard's scripts, styles or vendored files (three.js and its licence).
+      security: []
+      parameters:
+        - name: name
+          in: path
+          required: true
+          description: "A file the page loads, e.g. `app.js` or `vendor/three.min.js`; it may contain `/`."
+          schema: { type: string, minLength: 1 }
+        - { $ref: "#/components/parameters/IfNoneMatch" }
+      responses:
+        "200":
+          description: The file, with its own media type.
+          headers:
+            ETag: { $ref: "#/components/headers/ETag" }
+            Content-Security-Policy: { $ref: "#/components/headers/ContentSecurityPolicy" }
+            x-request-id: { $ref: "#/components/headers/RequestId" }
+          content:
+            text/javascript:
+              schema: { type: string }
+            text/css:
+              schema: { type: string }
+            text/html:
+              schema: { type: string }
+            text/plain:
+              schema: { type: string }
+            image/svg+xml:
+              schema: { type: string }
+        "304": { $ref: "#/components/responses/NotModified" }
+        "404": { $ref: "#/components/responses/NotFound" }
   /v1/captures:
     post:
       tags: [captures]
@@ -554,6 +612,9 @@ components:
     ContentRange:
       description: "`bytes START-END/LENGTH`."
       schema: { type: string }
+    ContentSecurityPolicy:
+      description: "`default-src 'self'` and stricter: nothing from other origins, no plugins, no framing."
+      schema: { type: string }
     ContentDisposition:
       description: "`attachment; filename=\"NAME\"` with the artifact's file name."
       schema: { type: string }
@@ -900,6 +961,10 @@ components:
           additionalProperties: false
           properties:
             max_attempts: { type: [integer, "null"], minimum: 1, maximum: 10 }
+            include_body:
+              type: boolean
+              default: false
+              description: "`result.glb` also carries the posed body as its own animated node, `body`."
         webhook:
           type: [string, "null"]
           maxLength: 2048

@@ -7,11 +7,14 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 
+mod cli;
+use cli::progress::{Mode, StageProgress, Steps};
+
 use recmv::body::BodyModel;
 use recmv::capture::{self, Limits};
 use recmv::check;
 use recmv::garment::{GarmentType, make_template};
-use recmv::recon::{self, CancelToken, DirCheckpoints, Preset, ProgressEvent, ReconOptions};
+use recmv::recon::{self, CancelToken, DirCheckpoints, Preset, ReconOptions};
 
 #[derive(Parser)]
 #[command(
@@ -43,6 +46,9 @@ enum Command {
         /// Skip the curve stages and keep every template's outline (the baseline).
         #[arg(long)]
         no_curves: bool,
+        /// Also put the posed body into result.glb, as its own animated node.
+        #[arg(long)]
+        include_body: bool,
         #[arg(long)]
         out: PathBuf,
     },
@@ -182,7 +188,8 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
     let capture_dir = out.join("capture");
     let result_dir = out.join("result");
     let t = Instant::now();
-    let synth = recmv::synth::generate(&body, &options)?;
+    let mode = Mode::detect();
+    let synth = synthesize(&body, &options, mode)?;
     recmv::synth::write(&synth, &capture_dir)?;
     let synth_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
@@ -200,7 +207,7 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
         &cap,
         &body,
         &recon_options,
-        &recon::NoProgress,
+        &StageProgress::new(mode),
         &CancelToken::new(),
         &recon::MemoryCheckpoints::default(),
     )?;
@@ -239,6 +246,18 @@ fn demo(out: &std::path::Path, frames: usize, motion: recmv::synth::Motion, pres
 }
 
 type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+
+/// `synth::generate` with a bar over the frames as they are rendered.
+fn synthesize(
+    body: &BodyModel,
+    options: &recmv::synth::SynthOptions,
+    mode: Mode,
+) -> Result<recmv::synth::Synth, recmv::synth::SynthError> {
+    let steps = Steps::new(mode, "synth", options.frames as u64);
+    let synth = recmv::synth::generate_observed(body, options, &|| steps.inc())?;
+    steps.finish();
+    Ok(synth)
+}
 
 /// `recmv check`: the summary and the check's report, printed; an error when the service would refuse.
 fn check_capture(
@@ -360,6 +379,7 @@ fn run(cli: Cli) -> CliResult {
             garments,
             preset,
             no_curves,
+            include_body,
             out,
         } => {
             let t0 = Instant::now();
@@ -379,11 +399,7 @@ fn run(cli: Cli) -> CliResult {
                 sizes: None,
                 dynamics_sizes: None,
             };
-            let progress = |e: ProgressEvent| match e {
-                ProgressEvent::StageFinished { stage, seconds, .. } => eprintln!("  {stage}: {seconds:.2} s"),
-                ProgressEvent::Warning { message } => eprintln!("  warning: {message}"),
-                _ => {}
-            };
+            let progress = StageProgress::new(Mode::detect());
             let checkpoints = DirCheckpoints(out.join(".checkpoints"));
             let result = recon::run(
                 &cap,
@@ -393,7 +409,8 @@ fn run(cli: Cli) -> CliResult {
                 &CancelToken::new(),
                 &checkpoints,
             )?;
-            let artifacts = recon::write_artifacts(&result, &out)?;
+            let artifacts =
+                recon::write_artifacts_with(&result, &out, recon::ArtifactOptions { include_body })?;
             for a in &artifacts {
                 println!("{:>12} bytes  {}", a.bytes, a.path.display());
             }
@@ -410,7 +427,7 @@ fn run(cli: Cli) -> CliResult {
         Command::Check { capture, out, json } => check_capture(&capture, out.as_deref(), json, &body()?),
         Command::Synth { out, options } => {
             let t0 = Instant::now();
-            let synth = recmv::synth::generate(&BodyModel::embedded()?, &options)?;
+            let synth = synthesize(&BodyModel::embedded()?, &options, Mode::detect())?;
             recmv::synth::write(&synth, &out)?;
             println!(
                 "wrote {} frames of {}x{} ({}) to {} in {:.2} s",

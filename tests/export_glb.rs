@@ -77,6 +77,7 @@ fn sphere_normals_point_outwards_in_every_frame() {
             faces,
             canonical: unit.clone(),
             frames,
+            colours: None,
         }],
     };
     let decoded = read_glb(&encode(&seq)).unwrap();

@@ -66,6 +66,7 @@ fn result_sequence(frames: usize) -> Sequence {
                     faces: mesh.faces.clone(),
                     frames: (0..frames).map(|k| moved(&canonical, k)).collect(),
                     canonical,
+                    colours: None,
                 }
             })
             .collect(),

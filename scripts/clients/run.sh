@@ -17,30 +17,8 @@ if [ ! -x "$VENV/bin/openapi-python-client" ]; then
 fi
 
 WORK=$(mktemp -d)
-SERVER_PID=
-stop_server() {
-    if [ -n "$SERVER_PID" ]; then kill "$SERVER_PID" 2>/dev/null || true; wait "$SERVER_PID" 2>/dev/null || true; fi
-    SERVER_PID=
-}
+. scripts/lib/server.sh
 trap 'stop_server; rm -rf "$WORK"' EXIT
-
-# Starts a server on a fresh data dir named $1 and sets BASE to its URL.
-start_server() {
-    local data="$WORK/$1" log="$WORK/$1.log"
-    mkdir -p "$data"
-    # Made before the server starts: the loop below may read the log before the shell opens it.
-    : > "$log.stdout"
-    "$BIN" serve --bind 127.0.0.1:0 --data-dir "$data" --database-url "sqlite://$data/recmv.db" \
-        --workers 1 > "$log.stdout" 2> "$log.stderr" &
-    SERVER_PID=$!
-    BASE=
-    for _ in $(seq 1 100); do
-        BASE=$(sed -n 's/^recmv listening on //p' "$log.stdout")
-        [ -n "$BASE" ] && return 0
-        sleep 0.1
-    done
-    echo "server did not start:"; cat "$log.stderr"; exit 1
-}
 
 # A small synthetic capture, zipped with its files at the archive's root.
 "$BIN" synth --out "$WORK/capture" --frames 6 --size 128 > /dev/null
@@ -61,11 +39,11 @@ npx --no-install tsc --strict --target es2022 --module nodenext --moduleResoluti
 
 # Both flows run even when the first fails, so one run says what each client meets.
 FAILED=0
-start_server python
+start_server python --database-url "sqlite://$WORK/python/recmv.db"
 PYTHONPATH="$OUT/python" "$VENV/bin/python" "$HERE/flow.py" "$BASE" "$ARCHIVE" || FAILED=1
 stop_server
 
-start_server ts
+start_server ts --database-url "sqlite://$WORK/ts/recmv.db"
 node "$OUT/ts/flow.js" "$BASE" "$ARCHIVE" || FAILED=1
 stop_server
 exit "$FAILED"

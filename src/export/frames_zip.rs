@@ -1,4 +1,4 @@
-//! `meshes.zip`: one OBJ per garment per frame, named `<garment>_%06d.obj` like REC-MV's `meshs/` folder.
+//! `meshes.zip`: one OBJ per garment per frame (with the garment's vertex colours), named `<garment>_%06d.obj` like REC-MV's `meshs/` folder.
 //! Entries are formatted and deflated in parallel batches, then appended in order.
 
 use std::io::{Seek, Write};
@@ -34,7 +34,12 @@ pub fn write_frames_zip(seq: &Sequence, out: impl Write + Seek) -> Result<(), Ex
             .par_iter()
             .map(|&(g, k)| {
                 let track = &seq.garments[g];
-                let text = encode_obj_with_faces(&track.frames[k], &track.faces, &face_text[g]);
+                let text = encode_obj_with_faces(
+                    &track.frames[k],
+                    &track.faces,
+                    track.colours.as_deref(),
+                    &face_text[g],
+                );
                 PreparedZipFile::from_data(frame_entry_name(&track.name, k), options, &text)
             })
             .collect::<Result<_, _>>()?;

@@ -1,12 +1,12 @@
-//! Binary glTF 2.0 writer: one morph-target-animated mesh per garment under a y-up root node.
-//! The JSON is planned from sizes alone, so the binary chunk streams out frame batch by frame batch.
+//! Binary glTF 2.0 writer: one morph-target-animated mesh per garment under a y-up root node, with the
+//! garment's vertex colours as COLOR_0. The JSON is planned from sizes alone, so the binary chunk streams out.
 
 use std::io::Write;
 
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
-use super::{ExportError, GarmentTrack, Sequence, keyframe_times, unit_normals};
+use super::{BodyTrack, ExportError, GarmentTrack, Sequence, keyframe_times, unit_normals};
 use crate::geometry::mesh::{points_bounds, sub};
 
 const ARRAY_BUFFER: u32 = 34962;
@@ -19,6 +19,8 @@ const CHUNK_BIN: u32 = 0x004E_4942;
 
 /// Name of the one animation; viewers list it, and the decoder looks for it.
 pub const ANIMATION_NAME: &str = "garments";
+/// Name of the body's node (and mesh) when the file carries it.
+pub const BODY_NODE_NAME: &str = "body";
 /// Name of the root node that turns our y-down axes into glTF's y-up.
 pub const ROOT_NODE_NAME: &str = "recmv_opencv_to_gltf";
 /// 180 degrees about x as an (x, y, z, w) quaternion: (x, y, z) -> (x, -y, -z), a proper rotation, so
@@ -27,9 +29,23 @@ pub const ROOT_ROTATION: [f32; 4] = [1.0, 0.0, 0.0, 0.0];
 
 /// Writes every garment of `seq`, animated, as one .glb (the job's `result.glb`).
 pub fn write_glb(seq: &Sequence, out: impl Write) -> Result<(), ExportError> {
+    write_glb_with_body(seq, None, out)
+}
+
+/// [`write_glb`] with the posed body as one more animated node (`body`), so the garments are seen on the
+/// person.
+pub fn write_glb_with_body(
+    seq: &Sequence,
+    body: Option<&BodyTrack>,
+    out: impl Write,
+) -> Result<(), ExportError> {
     seq.validate()?;
-    let all: Vec<usize> = (0..seq.garments.len()).collect();
-    write_selection(seq, &all, out)
+    if let Some(b) = body {
+        b.validate(seq.frame_count())?;
+    }
+    let mut parts: Vec<Part> = seq.garments.iter().map(Part::garment).collect();
+    parts.extend(body.map(Part::body));
+    write_selection(seq, &parts, out)
 }
 
 /// Writes garment `garment` of `seq` alone, animated, as a .glb (the job's `<garment>.glb`).
@@ -41,7 +57,52 @@ pub fn write_garment_glb(seq: &Sequence, garment: usize, out: impl Write) -> Res
             count: seq.garments.len(),
         });
     }
-    write_selection(seq, &[garment], out)
+    write_selection(seq, &[Part::garment(&seq.garments[garment])], out)
+}
+
+/// One mesh of the file: a garment, or the body.
+struct Part<'a> {
+    name: &'a str,
+    faces: &'a [[u32; 3]],
+    frames: &'a [Vec<[f32; 3]>],
+    colours: Option<&'a [[u8; 3]]>,
+    node_name: String,
+    /// The node's extras; the mesh's say what kind of part it is.
+    node_extras: Value,
+    mesh_kind: Value,
+    material: usize,
+}
+
+/// Materials: garments (white, tinted by COLOR_0) and the body (a plain grey that leaves them in front).
+const GARMENT_MATERIAL: usize = 0;
+const BODY_MATERIAL: usize = 1;
+
+impl<'a> Part<'a> {
+    fn garment(track: &'a GarmentTrack) -> Self {
+        Part {
+            name: &track.name,
+            faces: &track.faces,
+            frames: &track.frames,
+            colours: track.colours.as_deref(),
+            node_name: node_name(track),
+            node_extras: garment_extras(track, track.frames.len()),
+            mesh_kind: json!({ "garment_type": track.garment_type.as_str() }),
+            material: GARMENT_MATERIAL,
+        }
+    }
+
+    fn body(body: &'a BodyTrack) -> Self {
+        Part {
+            name: BODY_NODE_NAME,
+            faces: &body.faces,
+            frames: &body.frames,
+            colours: None,
+            node_name: BODY_NODE_NAME.to_string(),
+            node_extras: json!({ "name": BODY_NODE_NAME, "body": true, "frames": body.frames.len() }),
+            mesh_kind: json!({ "body": true }),
+            material: BODY_MATERIAL,
+        }
+    }
 }
 
 /// Byte ranges of the one buffer, handed out in the order the data is later streamed.
@@ -82,8 +143,8 @@ fn f32s(values: &[f32]) -> Value {
     Value::Array(values.iter().map(|&v| json!(v as f64)).collect())
 }
 
-/// Garment `g`'s morph target `k`: position deltas against frame 0, which is the base.
-fn position_deltas(track: &GarmentTrack, k: usize) -> impl Iterator<Item = [f32; 3]> + '_ {
+/// A part's morph target `k`: position deltas against frame 0, which is the base.
+fn position_deltas<'p>(track: &'p Part<'_>, k: usize) -> impl Iterator<Item = [f32; 3]> + 'p {
     track.frames[k]
         .iter()
         .zip(&track.frames[0])
@@ -109,7 +170,7 @@ fn garment_extras(track: &GarmentTrack, frames: usize) -> Value {
     })
 }
 
-fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> Result<(), ExportError> {
+fn write_selection(seq: &Sequence, selection: &[Part], mut out: impl Write) -> Result<(), ExportError> {
     let frames = seq.frame_count();
     let times = keyframe_times(seq.fps, frames)?;
     let mut plan = Plan::default();
@@ -122,9 +183,8 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
     })];
     let target_names: Vec<String> = (0..frames).map(|k| format!("frame_{k:06}")).collect();
 
-    for &g in selection {
-        let track = &seq.garments[g];
-        let v = track.canonical.len();
+    for track in selection {
+        let v = track.frames[0].len();
         let indices = plan.accessor(
             12 * track.faces.len() as u64,
             Some(ELEMENT_ARRAY_BUFFER),
@@ -132,6 +192,7 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
         );
         let position = plan.vec3(v, Some(points_bounds(&track.frames[0])));
         let normal = plan.vec3(v, None);
+        let colour = track.colours.map(|_| plan.vec3(v, None));
         // The validator requires exact bounds on every POSITION accessor, morph targets included.
         let bounds: Vec<([f32; 3], [f32; 3])> = (0..frames)
             .into_par_iter()
@@ -141,22 +202,29 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
             .into_iter()
             .map(|b| json!({ "POSITION": plan.vec3(v, Some(b)), "NORMAL": plan.vec3(v, None) }))
             .collect();
+        let mut attributes = json!({ "POSITION": position, "NORMAL": normal });
+        if let Some(c) = colour {
+            attributes["COLOR_0"] = json!(c);
+        }
+        let mut extras = track.mesh_kind.clone();
+        // three.js and Blender name morph targets from this.
+        extras["targetNames"] = json!(target_names);
         meshes.push(json!({
             "name": track.name,
             "primitives": [{
-                "attributes": { "POSITION": position, "NORMAL": normal },
+                "attributes": attributes,
                 "indices": indices,
+                "material": track.material,
                 "mode": 4,
                 "targets": targets,
             }],
             "weights": vec![0.0; frames],
-            // three.js and Blender name morph targets from this.
-            "extras": { "targetNames": target_names, "garment_type": track.garment_type.as_str() },
+            "extras": extras,
         }));
         nodes.push(json!({
-            "name": node_name(track),
+            "name": track.node_name,
             "mesh": meshes.len() - 1,
-            "extras": garment_extras(track, frames),
+            "extras": track.node_extras,
         }));
     }
 
@@ -187,6 +255,18 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
         "scenes": [{ "name": "recmv", "nodes": [0] }],
         "nodes": nodes,
         "meshes": meshes,
+        // Garments are open: their inside shows through cuffs and hems, so both sides are drawn. COLOR_0
+        // multiplies the white base colour; cloth is matte.
+        "materials": [{
+            "name": "garment",
+            "doubleSided": true,
+            "pbrMetallicRoughness": { "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": 0.0,
+                                      "roughnessFactor": 0.9 },
+        }, {
+            "name": "body",
+            "pbrMetallicRoughness": { "baseColorFactor": [0.55, 0.55, 0.58, 1.0], "metallicFactor": 0.0,
+                                      "roughnessFactor": 0.8 },
+        }],
         "animations": [{
             "name": ANIMATION_NAME,
             "samplers": samplers,
@@ -217,17 +297,19 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
 
     // Same order as the plan: per garment indices, base, then (position, normal) per target.
     let mut written = 0u64;
-    for &g in selection {
-        let track = &seq.garments[g];
-        let mut buf = Vec::with_capacity(12 * track.faces.len().max(2 * track.canonical.len()));
+    for track in selection {
+        let mut buf = Vec::with_capacity(12 * track.faces.len().max(2 * track.frames[0].len()));
         track
             .faces
             .iter()
             .flatten()
             .for_each(|i| buf.extend_from_slice(&i.to_le_bytes()));
         push_vec3s(&mut buf, track.frames[0].iter().copied());
-        let base_normals = unit_normals(&track.frames[0], &track.faces);
+        let base_normals = unit_normals(&track.frames[0], track.faces);
         push_vec3s(&mut buf, base_normals.iter().copied());
+        if let Some(colours) = track.colours {
+            push_vec3s(&mut buf, colours.iter().map(|c| c.map(srgb_to_linear)));
+        }
         written += buf.len() as u64;
         out.write_all(&buf)?;
         // Batches bound memory to a few frames per thread while keeping every core busy.
@@ -265,6 +347,16 @@ fn write_selection(seq: &Sequence, selection: &[usize], mut out: impl Write) -> 
     Ok(())
 }
 
+/// glTF's COLOR_0 is linear; video pixels are sRGB-encoded (IEC 61966-2-1's curve).
+fn srgb_to_linear(c: u8) -> f32 {
+    let c = c as f32 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
 fn delta_bounds(deltas: impl Iterator<Item = [f32; 3]>) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
@@ -277,10 +369,10 @@ fn delta_bounds(deltas: impl Iterator<Item = [f32; 3]>) -> ([f32; 3], [f32; 3]) 
     (lo, hi)
 }
 
-fn target_bytes(track: &GarmentTrack, k: usize, base_normals: &[[f32; 3]]) -> Vec<u8> {
-    let mut buf = Vec::with_capacity(24 * track.canonical.len());
+fn target_bytes(track: &Part, k: usize, base_normals: &[[f32; 3]]) -> Vec<u8> {
+    let mut buf = Vec::with_capacity(24 * track.frames[k].len());
     push_vec3s(&mut buf, position_deltas(track, k));
-    let normals = unit_normals(&track.frames[k], &track.faces);
+    let normals = unit_normals(&track.frames[k], track.faces);
     push_vec3s(
         &mut buf,
         normals.iter().zip(base_normals).map(|(&n, &b)| sub(n, b)),
@@ -314,6 +406,7 @@ mod tests {
                 faces: vec![[0, 1, 2]],
                 canonical,
                 frames,
+                colours: None,
             }],
         }
     }
@@ -349,6 +442,33 @@ mod tests {
             .unwrap() as usize;
         assert_eq!(json["accessors"][target]["min"], json!([0.0, 0.0, 2.0]));
         assert_eq!(json["accessors"][target]["max"], json!([0.0, 0.0, 2.0]));
+    }
+
+    #[test]
+    fn colours_are_a_linear_color_0_after_the_normals() {
+        let mut seq = tiny();
+        seq.garments[0].colours = Some(vec![[255, 0, 0], [0, 0, 0], [188, 188, 188]]);
+        let mut out = Vec::new();
+        write_glb(&seq, &mut out).unwrap();
+        let json_len = word(&out, 12) as usize;
+        let json: Value = serde_json::from_slice(&out[20..20 + json_len]).unwrap();
+        let prim = &json["meshes"][0]["primitives"][0];
+        let acc = &json["accessors"][prim["attributes"]["COLOR_0"].as_u64().unwrap() as usize];
+        assert_eq!(acc["type"], "VEC3");
+        assert_eq!(acc["count"], 3);
+        assert_eq!(
+            json["materials"][prim["material"].as_u64().unwrap() as usize]["doubleSided"],
+            true
+        );
+        let view = &json["bufferViews"][acc["bufferView"].as_u64().unwrap() as usize];
+        // Indices (12 bytes), positions and normals (36 each) come first.
+        assert_eq!(view["byteOffset"], 12 + 36 + 36);
+        let bin = 20 + json_len + 8 + 84;
+        let f = |i: usize| f32::from_le_bytes(out[bin + 4 * i..bin + 4 * i + 4].try_into().unwrap());
+        assert_eq!([f(0), f(1), f(2)], [1.0, 0.0, 0.0]);
+        assert_eq!(f(3), 0.0);
+        // sRGB 188 is linear 0.5 (0.5029): the transfer curve, not a division by 255.
+        assert!((f(6) - 0.5029).abs() < 1e-3, "{}", f(6));
     }
 
     #[test]

@@ -32,8 +32,8 @@ use crate::geometry::mesh;
 
 pub use decode::{DecodedGarment, DecodedGlb, read_glb};
 pub use frames_zip::{frame_entry_name, write_frames_zip};
-pub use glb::{write_garment_glb, write_glb};
-pub use obj::{read_obj, write_obj};
+pub use glb::{BODY_NODE_NAME, write_garment_glb, write_glb, write_glb_with_body};
+pub use obj::{read_obj, write_coloured_obj, write_obj};
 
 /// One garment over a sequence: a fixed topology, its canonical (rest) positions and its positions per frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,6 +46,9 @@ pub struct GarmentTrack {
     pub canonical: Vec<[f32; 3]>,
     /// Positions per frame, each as long as `canonical`, in world coordinates (metres, OpenCV axes).
     pub frames: Vec<Vec<[f32; 3]>>,
+    /// One sRGB colour per vertex, as long as `canonical` (taken from the video); `None` leaves the
+    /// exports uncoloured.
+    pub colours: Option<Vec<[u8; 3]>>,
 }
 
 /// All garments of one job over the same frames.
@@ -53,6 +56,49 @@ pub struct GarmentTrack {
 pub struct Sequence {
     pub fps: f32,
     pub garments: Vec<GarmentTrack>,
+}
+
+/// The posed body over a sequence's frames (one topology), exported beside the garments on request.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BodyTrack {
+    pub faces: Vec<[u32; 3]>,
+    /// Positions per frame, world coordinates as the garments'.
+    pub frames: Vec<Vec<[f32; 3]>>,
+}
+
+impl BodyTrack {
+    /// Checks what the writer relies on: the sequence's frame count, one vertex count, faces in range.
+    fn validate(&self, frames: usize) -> Result<(), ExportError> {
+        let garment = || BODY_NODE_NAME.to_string();
+        if self.frames.len() != frames {
+            return Err(ExportError::FrameCount {
+                garment: garment(),
+                first: "the garments".into(),
+                expected: frames,
+                found: self.frames.len(),
+            });
+        }
+        let vertices = self.frames.first().map_or(0, Vec::len);
+        if vertices == 0 || self.faces.is_empty() {
+            return Err(ExportError::EmptyMesh { garment: garment() });
+        }
+        check_faces(&self.faces, vertices, At::Garment { garment: garment() })?;
+        for (frame, positions) in self.frames.iter().enumerate() {
+            let at = || At::Frame {
+                garment: garment(),
+                frame,
+            };
+            if positions.len() != vertices {
+                return Err(ExportError::VertexCount {
+                    at: at(),
+                    expected: vertices,
+                    found: positions.len(),
+                });
+            }
+            check_finite(positions, at())?;
+        }
+        Ok(())
+    }
 }
 
 /// Which vertex array an error is about.
@@ -125,6 +171,8 @@ pub enum ExportError {
     BadName { name: String, reason: &'static str },
     #[error("two garments are named {name:?}; names must be unique")]
     DuplicateName { name: String },
+    #[error("{at} has {found} vertex colours, expected {expected} (one per vertex)")]
+    ColourCount { at: At, expected: usize, found: usize },
     #[error("{at} has {found} vertices, expected {expected} (the canonical count)")]
     VertexCount { at: At, expected: usize, found: usize },
     #[error("{at}: face {face} refers to vertex {index}, but there are {vertices} vertices")]
@@ -204,6 +252,15 @@ impl GarmentTrack {
             At::Garment { garment: garment() },
         )?;
         check_finite(&self.canonical, At::Canonical { garment: garment() })?;
+        if let Some(c) = &self.colours
+            && c.len() != self.canonical.len()
+        {
+            return Err(ExportError::ColourCount {
+                at: At::Canonical { garment: garment() },
+                expected: self.canonical.len(),
+                found: c.len(),
+            });
+        }
         // Frames are independent; checking them in parallel matters for long sequences of large meshes.
         self.frames
             .par_iter()
@@ -313,6 +370,7 @@ mod tests {
             faces: vec![[0, 1, 2]],
             frames: vec![canonical.clone(); frames],
             canonical,
+            colours: None,
         }
     }
 

@@ -1,5 +1,5 @@
-//! Wavefront OBJ: a writer with per-vertex normals and a small reader of `v` and `f` lines.
-//! Positions print in Rust's shortest round-trip form, so reading a written file gives the same f32s.
+//! Wavefront OBJ: a writer with per-vertex normals (and optional `v x y z r g b` colours) and a small
+//! reader of `v` and `f` lines. Positions print in shortest round-trip form, so a reread gives the same f32s.
 
 use std::io::{BufRead, Write};
 
@@ -8,17 +8,37 @@ use crate::geometry::mesh::Mesh;
 
 /// Writes `v`, `vn` (area-weighted unit normals) and `f v//vn` lines; faces are 0-based here, 1-based in
 /// the file.
-pub fn write_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]], mut out: impl Write) -> Result<(), ExportError> {
-    check_faces(faces, vertices.len(), At::Mesh)?;
-    check_finite(vertices, At::Mesh)?;
-    out.write_all(&encode_obj(vertices, faces))?;
-    out.flush()?;
-    Ok(())
+pub fn write_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]], out: impl Write) -> Result<(), ExportError> {
+    write_coloured_obj(vertices, faces, None, out)
 }
 
-/// The OBJ text of an already validated mesh.
-pub(super) fn encode_obj(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<u8> {
-    encode_obj_with_faces(vertices, faces, &face_lines(faces))
+/// [`write_obj`] with one sRGB colour per vertex appended to its `v` line as `r g b` in 0..1, the
+/// extension MeshLab, Blender and Open3D read.
+pub fn write_coloured_obj(
+    vertices: &[[f32; 3]],
+    faces: &[[u32; 3]],
+    colours: Option<&[[u8; 3]]>,
+    mut out: impl Write,
+) -> Result<(), ExportError> {
+    check_faces(faces, vertices.len(), At::Mesh)?;
+    check_finite(vertices, At::Mesh)?;
+    if let Some(c) = colours
+        && c.len() != vertices.len()
+    {
+        return Err(ExportError::ColourCount {
+            at: At::Mesh,
+            expected: vertices.len(),
+            found: c.len(),
+        });
+    }
+    out.write_all(&encode_obj_with_faces(
+        vertices,
+        faces,
+        colours,
+        &face_lines(faces),
+    ))?;
+    out.flush()?;
+    Ok(())
 }
 
 /// The `f` lines of `faces`; identical for every frame of a garment, so `meshes.zip` formats them once.
@@ -32,8 +52,14 @@ pub(super) fn face_lines(faces: &[[u32; 3]]) -> Vec<u8> {
     text
 }
 
-/// Like [`encode_obj`], with the faces' lines from [`face_lines`] of the same `faces`.
-pub(super) fn encode_obj_with_faces(vertices: &[[f32; 3]], faces: &[[u32; 3]], face_text: &[u8]) -> Vec<u8> {
+/// The OBJ text of an already validated mesh (colours as long as `vertices`), with the faces' lines from
+/// [`face_lines`] of the same `faces`.
+pub(super) fn encode_obj_with_faces(
+    vertices: &[[f32; 3]],
+    faces: &[[u32; 3]],
+    colours: Option<&[[u8; 3]]>,
+    face_text: &[u8],
+) -> Vec<u8> {
     let normals = unit_normals(vertices, faces);
     let mut text = Vec::with_capacity(80 * vertices.len() + face_text.len() + 64);
     // Writing into a Vec cannot fail, so the results are safely ignored.
@@ -43,8 +69,19 @@ pub(super) fn encode_obj_with_faces(vertices: &[[f32; 3]], faces: &[[u32; 3]], f
         vertices.len(),
         faces.len()
     );
-    for [x, y, z] in vertices {
-        let _ = writeln!(text, "v {x} {y} {z}");
+    match colours {
+        Some(colours) => {
+            for ([x, y, z], c) in vertices.iter().zip(colours) {
+                // Four decimals resolve every 8-bit level (1/255 is 0.0039).
+                let [r, g, b] = c.map(|v| v as f32 / 255.0);
+                let _ = writeln!(text, "v {x} {y} {z} {r:.4} {g:.4} {b:.4}");
+            }
+        }
+        None => {
+            for [x, y, z] in vertices {
+                let _ = writeln!(text, "v {x} {y} {z}");
+            }
+        }
     }
     for [x, y, z] in &normals {
         // Six decimals keep normals within 1e-6 and the files smaller than full precision would.
@@ -139,6 +176,37 @@ mod tests {
         assert_eq!(lines[..3], ["v 0 0 0", "v 1 0 0", "v 0 1.5 0"]);
         assert_eq!(lines[3], "vn 0.000000 0.000000 1.000000");
         assert_eq!(lines[6], "f 1//1 2//2 3//3");
+    }
+
+    #[test]
+    fn colours_follow_positions_on_v_lines_and_read_back() {
+        let vertices = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.5, 0.0]];
+        let mut out = Vec::new();
+        let colours = [[255, 0, 0], [0, 128, 0], [1, 2, 255]];
+        write_coloured_obj(&vertices, &[[0, 1, 2]], Some(&colours), &mut out).unwrap();
+        let text = String::from_utf8(out.clone()).unwrap();
+        let lines: Vec<&str> = text.lines().skip(1).collect();
+        assert_eq!(
+            lines[..3],
+            [
+                "v 0 0 0 1.0000 0.0000 0.0000",
+                "v 1 0 0 0.0000 0.5020 0.0000",
+                "v 0 1.5 0 0.0039 0.0078 1.0000"
+            ]
+        );
+        assert_eq!(read_obj(out.as_slice()).unwrap().vertices, vertices);
+        let err = write_coloured_obj(&vertices, &[[0, 1, 2]], Some(&colours[..2]), Vec::new()).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ExportError::ColourCount {
+                    expected: 3,
+                    found: 2,
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]

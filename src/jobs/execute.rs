@@ -29,6 +29,7 @@ struct RunSpec {
     /// The async side's runtime: the run thread fetches the capture and saves checkpoints through it.
     runtime: tokio::runtime::Handle,
     options: ReconOptions,
+    artifacts: recon::ArtifactOptions,
     threads: i64,
     limits: Limits,
     stage_delay: Duration,
@@ -55,6 +56,9 @@ impl Jobs {
                 template_only: false,
                 sizes: None,
                 dynamics_sizes: None,
+            },
+            artifacts: recon::ArtifactOptions {
+                include_body: request.options.include_body,
             },
             threads: job.threads.max(1),
             limits: self.config.capture_limits,
@@ -132,7 +136,7 @@ impl RunSpec {
                 return Err(RunError::Recon(ReconError::Cancelled));
             }
             let dir = self.files.scratch_dir()?;
-            let written = recon::write_artifacts(&result, dir.path())?;
+            let written = recon::write_artifacts_with(&result, dir.path(), self.artifacts)?;
             let names = written.into_iter().map(|a| a.name).collect();
             Ok(Outputs { dir, names })
         })

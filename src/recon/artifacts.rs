@@ -1,12 +1,15 @@
-//! Writing a run's results as the job's artifacts: result.glb, one .glb per garment, canonical OBJ,
-//! meshes.zip in REC-MV's layout and report.json, each written to a temp name and renamed into place.
+//! Writing a run's results as the job's artifacts: result.glb (with the body on request), one .glb per
+//! garment, canonical OBJ, meshes.zip in REC-MV's layout and report.json, each written to a temp name and
+//! renamed into place.
 
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use super::pipeline::ReconResult;
-use crate::export::{ExportError, write_frames_zip, write_garment_glb, write_glb, write_obj};
+use crate::export::{
+    ExportError, write_coloured_obj, write_frames_zip, write_garment_glb, write_glb_with_body,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ArtifactError {
@@ -24,8 +27,24 @@ pub struct Artifact {
     pub bytes: u64,
 }
 
+/// What the artifacts hold beyond the garments.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ArtifactOptions {
+    /// result.glb also carries the posed body as its own animated node.
+    pub include_body: bool,
+}
+
 /// Writes every artifact into `dir`, returning them in a stable order.
 pub fn write_artifacts(result: &ReconResult, dir: &Path) -> Result<Vec<Artifact>, ArtifactError> {
+    write_artifacts_with(result, dir, ArtifactOptions::default())
+}
+
+/// [`write_artifacts`] under `options`.
+pub fn write_artifacts_with(
+    result: &ReconResult,
+    dir: &Path,
+    options: ArtifactOptions,
+) -> Result<Vec<Artifact>, ArtifactError> {
     let io = |file: &Path, source| ArtifactError::Io {
         file: file.display().to_string(),
         source,
@@ -53,8 +72,9 @@ pub fn write_artifacts(result: &ReconResult, dir: &Path) -> Result<Vec<Artifact>
         }
     };
     let seq = &result.sequence;
+    let body = options.include_body.then_some(&result.body);
     put("result.glb".into(), &|w| {
-        write_glb(seq, w).map_err(export("result.glb"))
+        write_glb_with_body(seq, body, w).map_err(export("result.glb"))
     })?;
     for (i, g) in seq.garments.iter().enumerate() {
         let name = format!("{}.glb", g.name);
@@ -63,7 +83,7 @@ pub fn write_artifacts(result: &ReconResult, dir: &Path) -> Result<Vec<Artifact>
         })?;
         let name = format!("canonical/{}.obj", g.name);
         put(name.clone(), &|w| {
-            write_obj(&g.canonical, &g.faces, w).map_err(export(&name))
+            write_coloured_obj(&g.canonical, &g.faces, g.colours.as_deref(), w).map_err(export(&name))
         })?;
     }
     put("meshes.zip".into(), &|w| {

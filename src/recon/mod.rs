@@ -2,6 +2,7 @@
 //! Knows nothing of HTTP or SQL; the service drives it through one call, `run`.
 
 pub mod artifacts;
+pub mod colours;
 pub mod curves;
 pub mod curves2d;
 pub mod dynamics;
@@ -15,7 +16,7 @@ pub mod runner;
 pub mod stages;
 pub mod surface;
 
-pub use artifacts::{Artifact, ArtifactError, write_artifacts};
+pub use artifacts::{Artifact, ArtifactError, ArtifactOptions, write_artifacts, write_artifacts_with};
 pub use pipeline::{
     CurveTrack, Preset, ReconError, ReconOptions, ReconResult, keyframe_indices, run, stage_names, stages,
 };

@@ -22,7 +22,7 @@ use super::stages::surface::Surface;
 use super::stages::templates::Templates;
 use crate::body::BodyModel;
 use crate::capture::{BodyModelId, Capture};
-use crate::export::Sequence;
+use crate::export::{BodyTrack, Sequence};
 use crate::garment::{GarmentType, Template, TemplateError};
 
 pub use super::preset::Preset;
@@ -96,6 +96,8 @@ pub struct ReconResult {
     pub curves: Vec<Curve3d>,
     pub curve_tracks: Vec<CurveTrack>,
     pub report: Report,
+    /// The posed body in every frame (exported on request, beside the garments).
+    pub body: BodyTrack,
 }
 
 /// `count` frame indices spread evenly over `frames` (all of them when there are fewer).
@@ -177,6 +179,10 @@ pub fn run(
         .filter(|_| refined)
         .map(|m| refined_poses(capture, &m));
     Ok(ReconResult {
+        body: BodyTrack {
+            faces: body.faces.clone(),
+            frames: posed.bodies,
+        },
         sequence: posed.sequence,
         templates: registered.templates,
         curves: fitted.curves,

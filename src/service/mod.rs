@@ -10,6 +10,7 @@
 mod artifacts;
 mod captures;
 pub mod config;
+mod dashboard;
 mod error;
 mod events;
 mod extract;
@@ -126,6 +127,8 @@ enum Group {
     Stream,
     /// Unauthenticated operations routes (health, metrics, spec).
     Ops,
+    /// The dashboard's static files: unauthenticated (they hold no data), served where the API is.
+    Static,
 }
 
 fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
@@ -135,6 +138,8 @@ fn route_table() -> Vec<(Method, &'static str, Group, MethodRouter<AppState>)> {
         (Method::GET, "/readyz", Ops, get(ops::readyz)),
         (Method::GET, "/metrics", Ops, get(ops::metrics)),
         (Method::GET, "/openapi.yaml", Ops, get(ops::openapi)),
+        (Method::GET, "/", Static, get(dashboard::index)),
+        (Method::GET, "/dashboard/{*name}", Static, get(dashboard::asset)),
         (Method::POST, "/v1/captures", Upload, post(captures::create)),
         (
             Method::GET,
@@ -217,10 +222,16 @@ async fn shed(err: tower::BoxError) -> ApiError {
 /// The whole application, state attached.
 pub fn router(state: AppState) -> Router {
     let c = &state.config;
-    let mut groups: Vec<(Group, Router<AppState>)> = [Group::Short, Group::Upload, Group::Stream, Group::Ops]
-        .into_iter()
-        .map(|g| (g, Router::new()))
-        .collect();
+    let mut groups: Vec<(Group, Router<AppState>)> = [
+        Group::Short,
+        Group::Upload,
+        Group::Stream,
+        Group::Ops,
+        Group::Static,
+    ]
+    .into_iter()
+    .map(|g| (g, Router::new()))
+    .collect();
     // A worker host serves only the operations routes: probes and scrapers reach it, clients never do.
     if !c.role.serves_api() {
         groups.retain(|(g, _)| *g == Group::Ops);
@@ -258,10 +269,10 @@ pub fn router(state: AppState) -> Router {
                     .layer(tower::load_shed::LoadShedLayer::new())
                     .layer(tower::limit::GlobalConcurrencyLimitLayer::new(c.max_streams)),
             ),
-            Group::Ops => r,
+            Group::Ops | Group::Static => r,
         };
         // Route layers added later run first: authenticate finds the tenant the throttle counts against.
-        let r = if group == Group::Ops {
+        let r = if matches!(group, Group::Ops | Group::Static) {
             r
         } else {
             r.route_layer(middleware::from_fn_with_state(state.clone(), limits::throttle))

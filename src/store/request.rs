@@ -16,6 +16,10 @@ pub struct JobOptions {
     /// Attempts before the job fails for good (1-10; the server's default when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_attempts: Option<u32>,
+    /// result.glb also carries the posed body. Skipped when false, so requests (and Idempotency-Key
+    /// fingerprints) made before it read and hash as they did.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub include_body: bool,
 }
 
 /// The stored bytes a job runs on.
@@ -160,6 +164,7 @@ mod tests {
             Preset::Preview,
             JobOptions {
                 max_attempts: Some(2),
+                include_body: false,
             },
         )
     }
@@ -168,6 +173,10 @@ mod tests {
     fn round_trips() {
         let r = sample();
         assert_eq!(JobRequest::decode(&r.encode()), Ok(r.clone()));
+        assert!(!r.encode().contains("include_body"), "false is not written");
+        let mut bodied = r.clone();
+        bodied.options.include_body = true;
+        assert_eq!(JobRequest::decode(&bodied.encode()), Ok(bodied));
         assert!(
             !r.encode().contains("webhook"),
             "no webhook, no key: older servers read it as before"

@@ -32,7 +32,7 @@ use crate::render::RenderError;
 pub use frame::{CURVE_DEPTH_TOLERANCE, CurveRuns, POSED_CLEARANCE};
 pub use garment::{GarmentParams, Layer, MAX_VERTICES, Pattern, PatternKind, TrueGarment, Wave};
 pub use motion::{Motion, Swing, root_yaw};
-pub use shade::{BodyColours, body_labels, garment_label};
+pub use shade::{BodyColours, body_labels, garment_label, pattern_albedo};
 
 /// Frames per second of every synthetic capture.
 pub const FPS: f32 = 30.0;
@@ -214,6 +214,15 @@ fn validate(opts: &SynthOptions) -> Result<(), SynthError> {
 /// Generates a synthetic capture and its truth. Deterministic for given options; frames are made in
 /// parallel on the caller's rayon pool.
 pub fn generate(body: &BodyModel, opts: &SynthOptions) -> Result<Synth, SynthError> {
+    generate_observed(body, opts, &|| {})
+}
+
+/// [`generate`], calling `frame_done` (from the pool's threads) as each frame is rendered.
+pub fn generate_observed(
+    body: &BodyModel,
+    opts: &SynthOptions,
+    frame_done: &(dyn Fn() + Sync),
+) -> Result<Synth, SynthError> {
     validate(opts)?;
     let seed = opts.seed;
     let fps = FPS as f64;
@@ -352,6 +361,7 @@ pub fn generate(body: &BodyModel, opts: &SynthOptions) -> Result<Synth, SynthErr
                 garment_vertices,
                 curves2d: std::mem::take(&mut r.curves),
             };
+            frame_done();
             Ok::<_, SynthError>((truth, r))
         })
         .collect::<Result<_, _>>()?;

@@ -44,6 +44,7 @@ pub fn wavy_grid(name: &str, garment_type: GarmentType, n: usize, frames: usize)
         faces: grid_faces(n, n, false),
         canonical,
         frames,
+        colours: None,
     }
 }
 
@@ -77,6 +78,7 @@ pub fn tube(
         faces: grid_faces(rings, segments, true),
         canonical,
         frames,
+        colours: None,
     }
 }
 

@@ -1,12 +1,15 @@
 //! Stage `pose`: every garment (and the body, for the report's occlusion) skinned to each frame's SMPL
 //! parameters, displaced first by the frame's non-rigid offsets and posed with the refined parameters when
 //! the dynamics stage ran; each fitted feature curve is read off the posed meshes, at their boundary loops.
+//! Each garment's vertex colours are then sampled from the frames it is seen in (`recon::colours`).
 
 use rayon::prelude::*;
 
+use super::super::colours::{MAX_FRAMES, vertex_colours};
 use super::super::curves::stage::{CurveTrack, curve_tracks};
 use super::super::dynamics::fit::pose_moved;
 use super::super::pipeline::ReconError;
+use super::super::pipeline::keyframe_indices;
 use super::super::report::{GarmentView, frame_ious};
 use super::super::runner::{Stage, StageCx, StageInfo};
 use super::curves::Fitted;
@@ -34,6 +37,8 @@ pub struct Posed {
 
 /// Frames posed between progress reports and cancel checks.
 const CHUNK: usize = 16;
+/// The part of the stage's progress that posing takes; sampling the colours takes the rest.
+const POSING_SHARE: f64 = 0.5;
 
 /// Garments (with their skinning weights) and the body skinned to one frame's SMPL parameters.
 pub fn pose_frame(
@@ -137,7 +142,7 @@ impl Stage for Pose {
                 per_frame.push(g);
                 bodies.push(b);
             }
-            cx.progress(end as f64 / frames as f64, &[]);
+            cx.progress(POSING_SHARE * end as f64 / frames as f64, &[]);
         }
         let curve_tracks = curve_tracks(&fitted.curves, &garments.templates, &per_frame);
         let tracks = garments
@@ -150,13 +155,27 @@ impl Stage for Pose {
                 faces: t.mesh.faces.clone(),
                 canonical: t.mesh.vertices.clone(),
                 frames: per_frame.iter().map(|f| f[gi].clone()).collect(),
+                colours: None,
             })
             .collect();
+        let mut sequence = Sequence {
+            fps: capture.fps,
+            garments: tracks,
+        };
+        let colours = vertex_colours(
+            capture,
+            &sequence,
+            &bodies,
+            &body.faces,
+            &keyframe_indices(frames, MAX_FRAMES),
+            cx.cancel_token(),
+            &|f| cx.progress(POSING_SHARE + (1.0 - POSING_SHARE) * f, &[]),
+        )?;
+        for (g, c) in sequence.garments.iter_mut().zip(colours) {
+            g.colours = Some(c);
+        }
         Ok(Posed {
-            sequence: Sequence {
-                fps: capture.fps,
-                garments: tracks,
-            },
+            sequence,
             bodies,
             curve_tracks,
         })
