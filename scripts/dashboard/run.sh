@@ -34,8 +34,8 @@ node scripts/dashboard/browser.mjs "$BASE" "$WORK/capture.zip" target/dashboard-
 stop_server
 
 KEY=dash-$(head -c 12 /dev/urandom | od -An -tx1 | tr -d ' \n')
-echo "$KEY dashboard-tenant" > "$WORK/keys"
-start_server keys --total-threads 2 --api-keys "$WORK/keys"
+echo "$KEY dashboard-tenant" > "$WORK/api-keys"
+start_server keys --total-threads 2 --api-keys "$WORK/api-keys"
 node scripts/dashboard/browser.mjs "$BASE" "$WORK/capture.zip" target/dashboard-viewer-keys.png "$KEY"
 stop_server
 echo "dashboard browser test: both passes took $(( $(date +%s) - start )) s"
