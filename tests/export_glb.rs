@@ -5,7 +5,9 @@ mod export_common;
 
 use export_common::{max_error, sample_sequence, unit_sphere};
 use gltf::animation::Interpolation;
-use recmv::export::{GarmentTrack, Sequence, read_glb, write_garment_glb, write_glb};
+use recmv::export::{
+    BodyTrack, GarmentTrack, Sequence, read_glb, write_garment_glb, write_glb, write_glb_with_body,
+};
 use recmv::garment::GarmentType;
 use recmv::geometry::mesh::{dot, norm, normalize, sub, vertex_normals};
 
@@ -201,4 +203,56 @@ fn writes_the_sample_for_the_validator() {
     let decoded = read_glb(&std::fs::read(&path).unwrap()).unwrap();
     assert_eq!(decoded.garments.len(), 2);
     assert_eq!(decoded.garments[1].frames.len(), 12);
+}
+
+/// Writes a coloured sequence with the body for the validator, and reads back what a viewer would: the
+/// body as its own animated node, COLOR_0 as the sRGB colours' linear values.
+#[test]
+fn writes_a_coloured_sample_with_the_body_for_the_validator() {
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .unwrap()
+        .join("test-artifacts");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut seq = sample_sequence(6, 30.0);
+    // sRGB 0, 188 and 255 are linear 0, 0.5029 and 1 (IEC 61966-2-1).
+    let levels = [0u8, 188, 255];
+    for g in &mut seq.garments {
+        let n = g.canonical.len();
+        g.colours = Some(
+            (0..n)
+                .map(|v| [levels[v % 3], levels[(v + 1) % 3], 188])
+                .collect(),
+        );
+    }
+    let body = export_common::tube("body", GarmentType::Tube, 8, 12, 6);
+    let body = BodyTrack {
+        faces: body.faces,
+        frames: body.frames,
+    };
+    let mut bytes = Vec::new();
+    write_glb_with_body(&seq, Some(&body), &mut bytes).unwrap();
+    std::fs::write(dir.join("export_coloured_body.glb"), &bytes).unwrap();
+    let decoded = read_glb(&bytes).unwrap();
+    assert_eq!(decoded.garments.len(), 3);
+    let b = &decoded.garments[2];
+    assert_eq!(b.node_name, "body");
+    assert_eq!(b.extras["body"], true);
+    assert!(b.colours.is_none());
+    assert!(max_error(&b.frames[5], &body.frames[5]) < 1e-5);
+    let linear = [0.0f32, 0.5029, 1.0];
+    for g in &decoded.garments[..2] {
+        let colours = g.colours.as_ref().unwrap();
+        for (v, c) in colours.iter().enumerate() {
+            let want = [linear[v % 3], linear[(v + 1) % 3], 0.5029];
+            assert!((0..3).all(|i| (c[i] - want[i]).abs() < 1e-3), "vertex {v}: {c:?}");
+        }
+    }
+    // A body of another frame count is refused, naming it.
+    let short = BodyTrack {
+        faces: body.faces.clone(),
+        frames: body.frames[..5].to_vec(),
+    };
+    let err = write_glb_with_body(&seq, Some(&short), Vec::new()).unwrap_err();
+    assert!(err.to_string().contains("\"body\" has 5 frames"), "{err}");
 }

@@ -23,6 +23,8 @@ pub struct DecodedGarment {
     pub frames: Vec<Vec<[f32; 3]>>,
     /// Normals at each keyframe, as blended (not re-normalized).
     pub normals: Vec<Vec<[f32; 3]>>,
+    /// COLOR_0 as stored (linear RGB), when the mesh has it.
+    pub colours: Option<Vec<[f32; 3]>>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -162,6 +164,7 @@ pub fn read_glb(bytes: &[u8]) -> Result<DecodedGlb, ExportError> {
             interpolation: channel.sampler().interpolation(),
             frames,
             normals,
+            colours: reader.read_colors(0).map(|c| c.into_rgb_f32().collect()),
         });
     }
 

@@ -255,18 +255,7 @@ fn write_selection(seq: &Sequence, selection: &[Part], mut out: impl Write) -> R
         "scenes": [{ "name": "recmv", "nodes": [0] }],
         "nodes": nodes,
         "meshes": meshes,
-        // Garments are open: their inside shows through cuffs and hems, so both sides are drawn. COLOR_0
-        // multiplies the white base colour; cloth is matte.
-        "materials": [{
-            "name": "garment",
-            "doubleSided": true,
-            "pbrMetallicRoughness": { "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": 0.0,
-                                      "roughnessFactor": 0.9 },
-        }, {
-            "name": "body",
-            "pbrMetallicRoughness": { "baseColorFactor": [0.55, 0.55, 0.58, 1.0], "metallicFactor": 0.0,
-                                      "roughnessFactor": 0.8 },
-        }],
+        "materials": materials(selection),
         "animations": [{
             "name": ANIMATION_NAME,
             "samplers": samplers,
@@ -345,6 +334,27 @@ fn write_selection(seq: &Sequence, selection: &[Part], mut out: impl Write) -> R
     }
     out.flush()?;
     Ok(())
+}
+
+/// The garments' material and, when the body is written, the body's: each index `Part::material` names.
+fn materials(parts: &[Part]) -> Value {
+    // Garments are open: their inside shows through cuffs and hems, so both sides are drawn. COLOR_0
+    // multiplies the white base colour; cloth is matte.
+    let mut list = vec![json!({
+        "name": "garment",
+        "doubleSided": true,
+        "pbrMetallicRoughness": { "baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": 0.0,
+                                  "roughnessFactor": 0.9 },
+    })];
+    // The validator reports a material no mesh uses, so the body's is written only with the body.
+    if parts.iter().any(|p| p.material == BODY_MATERIAL) {
+        list.push(json!({
+            "name": "body",
+            "pbrMetallicRoughness": { "baseColorFactor": [0.55, 0.55, 0.58, 1.0], "metallicFactor": 0.0,
+                                      "roughnessFactor": 0.8 },
+        }));
+    }
+    Value::Array(list)
 }
 
 /// glTF's COLOR_0 is linear; video pixels are sRGB-encoded (IEC 61966-2-1's curve).
