@@ -65,7 +65,7 @@ impl StageProgress {
         if let Some(r) = running.take()
             && let Some(bar) = r.bar
         {
-            bar.abandon();
+            end(&bar, None);
         }
         let bar = match self.mode {
             Mode::Bars => {
@@ -86,6 +86,16 @@ impl StageProgress {
             last_line: Instant::now(),
         });
     }
+}
+
+/// Leaves a bar drawn as it ends (finished with `message`, or abandoned where it stopped) and moves to
+/// the next line: a bar keeps the cursor at the end of its own line, where the next output would follow.
+fn end(bar: &ProgressBar, message: Option<String>) {
+    match message {
+        Some(m) => bar.finish_with_message(m),
+        None => bar.abandon(),
+    }
+    eprintln!();
 }
 
 /// `name=value` pairs, values in four significant digits.
@@ -137,7 +147,7 @@ impl ProgressSink for StageProgress {
             ProgressEvent::StageFinished { stage, seconds, .. } => match running.take().and_then(|r| r.bar) {
                 Some(bar) => {
                     bar.set_position(TICKS);
-                    bar.finish_with_message(format!("{seconds:.2} s"));
+                    end(&bar, Some(format!("{seconds:.2} s")));
                 }
                 None => eprintln!("  {stage}: {seconds:.2} s"),
             },
@@ -156,7 +166,7 @@ impl Drop for StageProgress {
         if let Ok(mut running) = self.running.lock()
             && let Some(bar) = running.take().and_then(|r| r.bar)
         {
-            bar.abandon();
+            end(&bar, None);
         }
     }
 }
@@ -192,7 +202,7 @@ impl Steps {
     pub fn finish(self) {
         let seconds = self.started.elapsed().as_secs_f64();
         match self.bar {
-            Some(bar) => bar.finish_with_message(format!("{seconds:.2} s")),
+            Some(bar) => end(&bar, Some(format!("{seconds:.2} s"))),
             None => eprintln!("  {}: {seconds:.2} s", self.name),
         }
     }
