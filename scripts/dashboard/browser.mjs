@@ -117,6 +117,9 @@ try {
     fail(`the download is ${glb.length} bytes starting ${JSON.stringify(glb.toString('latin1', 0, 4))}`);
   }
 
+  // The whole job page too, for a person to look at.
+  await page.screenshot({ path: screenshot.replace(/\.png$/, '-page.png'), fullPage: true });
+
   const notApi = api.filter((r) => !/^(GET \/$|GET \/dashboard\/|(GET|POST|DELETE) \/v1\/)/.test(r));
   if (notApi.length) fail(`requests outside the documented API and static files: ${notApi}`);
   if (elsewhere.length) fail(`requests to other origins: ${elsewhere}`);

@@ -2,7 +2,8 @@
 # The dashboard in a real browser: Debian's chromium (installed here when missing; never a browser
 # download) driven by playwright-core (pinned in package.json) through scripts/dashboard/browser.mjs,
 # against `recmv serve` on 127.0.0.1 with a temp data dir: once without API keys, once with a key file.
-# Writes target/dashboard-viewer.png (and -keys.png), the viewer as the test saw it.
+# Writes target/dashboard-viewer.png (and -keys.png), the viewer as the test saw it, and the whole job
+# page beside it (-page.png).
 # Usage: scripts/dashboard/run.sh [path/to/recmv]   (default target/debug/recmv)
 set -euo pipefail
 cd "$(dirname "$0")/../.."

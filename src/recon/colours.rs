@@ -121,11 +121,19 @@ fn frame_samples(
             if raster.mesh[i] != g as u32 || raster.depth[i] < z - DEPTH_TOLERANCE {
                 continue;
             }
+            // Checked reads: a capture's maps are validated to its image size, but a frame that is not
+            // must cost its samples, never the run.
             let (px, py) = (px as u32, py as u32);
-            if !labels.contains(&frame.parsing.get_pixel(px, py)[0]) {
+            let (Some(label), Some(rgb)) = (
+                frame.parsing.get_pixel_checked(px, py),
+                frame.image.get_pixel_checked(px, py),
+            ) else {
+                continue;
+            };
+            if !labels.contains(&label[0]) {
                 continue;
             }
-            out.push((g as u32, v as u32, frame.image.get_pixel(px, py).0));
+            out.push((g as u32, v as u32, rgb.0));
         }
     }
     out
