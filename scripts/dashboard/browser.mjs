@@ -54,6 +54,7 @@ try {
   if (!garments.includes('long_sleeve_upper') || !garments.includes('long_pants')) {
     fail(`the suggested garments are ${garments}`);
   }
+  await page.screenshot({ path: screenshot.replace(/\.png$/, '-upload.png') });
   await page.selectOption('#preset', 'preview');
   await page.fill('#threads', '1');
   // The keyed pass also asks for the body in result.glb.
@@ -78,6 +79,12 @@ try {
   }
   const lines = await page.$$eval('#iou-plot polyline', (xs) => xs.length);
   if (lines !== 2) fail(`the IoU plot has ${lines} lines`);
+  const reportUrl = new URL(job.artifacts.find((a) => a.name === 'report.json').url, base).href;
+  const auth = key ? { Authorization: `Bearer ${key}` } : {};
+  const report = await (await context.request.get(reportUrl, { headers: auth })).json();
+  const points = report.garments.reduce((n, g) => n + g.mask_iou.length, 0);
+  const dots = await page.$$eval('#iou-plot circle', (xs) => xs.length);
+  if (dots !== points) fail(`the IoU plot shows ${dots} points of the report's ${points}`);
 
   // The viewer: garments cover part of the canvas, and two frames of the animation differ.
   const frames = await page.evaluate(() => window.recmvDashboard.viewer.frames);

@@ -3,7 +3,7 @@
 # download) driven by playwright-core (pinned in package.json) through scripts/dashboard/browser.mjs,
 # against `recmv serve` on 127.0.0.1 with a temp data dir: once without API keys, once with a key file.
 # Writes target/dashboard-viewer.png (and -keys.png), the viewer as the test saw it, and the whole job
-# page beside it (-page.png).
+# page and the upload form beside it (-page.png, -upload.png).
 # Usage: scripts/dashboard/run.sh [path/to/recmv]   (default target/debug/recmv)
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -405,6 +405,12 @@ function plotIou(report) {
     p.setAttribute('stroke', colour);
     p.setAttribute('stroke-width', '1.5');
     svg.append(p);
+    // A dot per evaluated frame: short or strided reports may have a single point, which no line shows.
+    for (const [f, v] of g.mask_iou) {
+      const c = document.createElementNS(ns, 'circle');
+      Object.entries({ cx: x(f).toFixed(1), cy: y(v).toFixed(1), r: '2.5', fill: colour }).forEach(([k, val]) => c.setAttribute(k, val));
+      svg.append(c);
+    }
     legend.append(el('span', {}, el('span', { class: 'swatch', style: `background:${colour}` }),
       `${g.name}: mean ${g.mask_iou_mean.toFixed(3)}`));
   });
