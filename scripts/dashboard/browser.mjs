@@ -124,6 +124,18 @@ try {
     fail(`the download is ${glb.length} bytes starting ${JSON.stringify(glb.toString('latin1', 0, 4))}`);
   }
 
+  // The job list: the job, newest first, and the status filter.
+  await page.click('header h1 a');
+  const row = `#job-rows tr[data-job="${job.id}"]`;
+  await page.waitForSelector(row, { timeout: 10000 });
+  const status = await page.textContent(`${row} .status`);
+  if (status !== 'succeeded') fail(`the job list says ${status}`);
+  await page.selectOption('#status-filter', 'failed');
+  await page.waitForSelector(row, { state: 'detached', timeout: 10000 });
+  await page.selectOption('#status-filter', '');
+  await page.click(`${row} a`);
+  await page.waitForSelector('#viewer[data-ready=true]', { timeout: 60000 });
+
   // The whole job page too, for a person to look at.
   await page.screenshot({ path: screenshot.replace(/\.png$/, '-page.png'), fullPage: true });
 
