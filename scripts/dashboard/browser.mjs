@@ -1,6 +1,7 @@
 // One pass of the dashboard in chromium: upload a capture, start a preview job, watch its progress reach
 // 100% without ever going back, check the viewer shows moving garments, download result.glb. With a key,
-// the page first shows the 401, then works with the key, and the job asks for the body in result.glb.
+// the page first shows the 401, then works with the key, the job asks for the body in result.glb, and a
+// second job is cancelled and deleted from its page.
 // Usage: node scripts/dashboard/browser.mjs BASE_URL CAPTURE.zip SCREENSHOT.png [API_KEY]
 import { readFile } from 'node:fs/promises';
 import { chromium } from 'playwright-core';
@@ -138,6 +139,26 @@ try {
 
   // The whole job page too, for a person to look at.
   await page.screenshot({ path: screenshot.replace(/\.png$/, '-page.png'), fullPage: true });
+
+  if (key) {
+    // Cancel: a standard job, cancelled from its page while it runs or waits.
+    await page.click('header h1 a');
+    await page.setInputFiles('#file', archive);
+    await page.waitForSelector('#capture:not([hidden])', { timeout: 30000 });
+    await page.selectOption('#preset', 'standard');
+    await page.click('#start');
+    await page.waitForFunction((id) => window.recmvDashboard.job && window.recmvDashboard.job.id !== id
+      && !location.hash.endsWith(id), job.id, { timeout: 10000 });
+    const second = await page.evaluate(() => window.recmvDashboard.job.id);
+    await page.click('#cancel');
+    await page.waitForFunction(() => window.recmvDashboard.job?.status === 'cancelled', null, { timeout: 30000 });
+    // Delete (after the page's confirmation): the job is gone from the API.
+    page.once('dialog', (d) => d.accept());
+    await page.click('#delete');
+    await page.waitForURL((u) => !u.hash.includes(second), { timeout: 10000 });
+    const gone = await context.request.get(`${base}/v1/jobs/${second}`, { headers: auth });
+    if (gone.status() !== 404) fail(`the deleted job answers ${gone.status()}`);
+  }
 
   const notApi = api.filter((r) => !/^(GET \/$|GET \/dashboard\/|(GET|POST|DELETE) \/v1\/)/.test(r));
   if (notApi.length) fail(`requests outside the documented API and static files: ${notApi}`);
