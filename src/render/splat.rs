@@ -684,6 +684,26 @@ mod tests {
         assert!(m.iter().zip(&free_m).any(|(a, b)| a != b) && m.iter().any(|&v| v > 0.5));
     }
 
+    /// A point 5 mm behind the skin counts as seen (cloth lying on the body), a point 5 mm behind
+    /// another garment does not (a waistband under a top), and one 1 mm behind either is seen.
+    #[test]
+    fn garments_hide_cloth_under_them_where_the_body_would_not() {
+        let (w, h) = (24, 24);
+        let options = SplatOptions::default();
+        let coverage = |z: f32, occluder: [f32; 2]| {
+            let depth = vec![layered_occluder(occluder[0], occluder[1], &options); w * h];
+            let s =
+                SoftSilhouette::render(&front_camera(), w, h, &[[0.0, 0.0, z]], &depth, &options).unwrap();
+            s.coverage[12 * w + 10]
+        };
+        let surface = 2.0;
+        assert_eq!(coverage(surface + 0.005, [surface, f32::INFINITY]), 1.0);
+        assert_eq!(coverage(surface + 0.005, [f32::INFINITY, surface]), 0.0);
+        assert_eq!(coverage(surface + 0.001, [f32::INFINITY, surface]), 1.0);
+        assert_eq!(coverage(surface + 0.001, [surface, f32::INFINITY]), 1.0);
+        assert_eq!(coverage(surface + 0.02, [surface, f32::INFINITY]), 0.0);
+    }
+
     #[test]
     fn points_behind_the_camera_or_off_the_image_get_nothing() {
         let (w, h) = (24, 24);
