@@ -301,14 +301,10 @@ pub fn optimize(
             return Err(DynamicsError::Cancelled);
         }
     }
-    let mut motions = evaluate(
-        &scene.meshes(),
-        &scene.captured,
-        &motion.valid(),
-        options.refine_pose,
-    );
+    let trained = motion.valid();
+    let mut motions = evaluate(&scene.meshes(), &scene.captured, &trained, options.refine_pose);
     motions.history = history;
-    motions.weights = Some(motion.valid().to_weights(options.field));
+    motions.weights = Some(trained.to_weights(options.field));
     Ok(motions)
 }
 

@@ -267,8 +267,16 @@ fn mask_gradients(
             .map(|p| views.pose(view, &p.mesh.vertices, &p.weights))
             .collect();
         let camera = views.camera(view);
+        let body = rasterize_world(
+            &[views.body(view)],
+            |p| camera.screen(p),
+            width,
+            height,
+            &RasterOptions::default(),
+        )?
+        .depth;
         for g in 0..proxies.len() {
-            let depth = occluder_depth(views, view, proxies, &posed, g, &options.splat)?;
+            let depth = occluder_depth(views, view, (proxies, &posed), &body, g, &options.splat)?;
             let loss = silhouette_loss(
                 camera,
                 width,
@@ -291,29 +299,18 @@ fn mask_gradients(
     Ok((losses, gradients))
 }
 
-/// The occluder depth of the body and of every garment but `garment`, per pixel, the garments layered
-/// (`render::splat::layered_occluder`).
+/// The occluder depth at each pixel: the body's (`body`, already drawn) and every garment's but
+/// `garment`'s, the garments layered (`render::splat::layered_occluder`).
 fn occluder_depth(
     views: &dyn Views,
     view: usize,
-    proxies: &[Proxy],
-    posed: &[Posed],
+    (proxies, posed): (&[Proxy], &[Posed]),
+    body: &[f32],
     garment: usize,
     splat: &SplatOptions,
 ) -> Result<Vec<f32>, ConsistencyError> {
     let (width, height) = views.size();
     let camera = views.camera(view);
-    let depth = |meshes: &[MeshView]| {
-        rasterize_world(
-            meshes,
-            |p| camera.screen(p),
-            width,
-            height,
-            &RasterOptions::default(),
-        )
-        .map(|r| r.depth)
-    };
-    let body = depth(&[views.body(view)])?;
     let others: Vec<MeshView> = proxies
         .iter()
         .enumerate()
@@ -321,9 +318,16 @@ fn occluder_depth(
         .map(|(g, p)| (posed[g].0.as_slice(), p.mesh.faces.as_slice()))
         .collect();
     if others.is_empty() {
-        return Ok(body);
+        return Ok(body.to_vec());
     }
-    let garments = depth(&others)?;
+    let garments = rasterize_world(
+        &others,
+        |p| camera.screen(p),
+        width,
+        height,
+        &RasterOptions::default(),
+    )?
+    .depth;
     Ok(body
         .iter()
         .zip(&garments)

@@ -1,5 +1,5 @@
 //! What differs between the two databases the SQL store runs on: opening a pool (SQLite's pragmas,
-//! PostgreSQL's size), placeholders, and the clauses PostgreSQL needs for several writers at once.
+//! PostgreSQL's size), bind parameters (`?` or `$1`), and the clauses PostgreSQL needs for several writers at once.
 
 use std::collections::HashMap;
 use std::sync::{LazyLock, Mutex};
@@ -33,7 +33,7 @@ impl Dialect {
         }
     }
 
-    /// A statement written for SQLite, as this database takes it. PostgreSQL numbers its placeholders
+    /// A statement written for SQLite, as this database takes it. PostgreSQL numbers its bind parameters
     /// (`$1`) where SQLite takes `?`, and runs the clauses written as `/*pg ...*/` comments, which SQLite
     /// skips: the row locks several writers need and SQLite's single writer makes needless.
     pub fn sql(self, text: &'static str) -> SqlStr {
@@ -140,7 +140,7 @@ fn to_postgres(text: &str) -> String {
     out
 }
 
-/// Placeholders inside a `/*pg*/` clause continue the statement's numbering.
+/// Bind parameters inside a `/*pg*/` clause continue the statement's numbering.
 fn to_postgres_numbered(clause: &str, n: &mut usize) -> String {
     let mut out = String::with_capacity(clause.len());
     for c in clause.chars() {
@@ -159,7 +159,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn placeholders_are_numbered_outside_strings_and_pg_clauses_run() {
+    fn bind_parameters_are_numbered_outside_strings_and_pg_clauses_run() {
         assert_eq!(
             to_postgres(
                 "SELECT a FROM t WHERE b = ? AND c = '?' AND d IN (SELECT d FROM u LIMIT ? /*pg FOR UPDATE SKIP LOCKED*/) AND e = ?"
