@@ -58,13 +58,21 @@ fn measure(threads: usize, samples: &OrientedSamples) -> Measured {
             seed: 2,
             ..IgrOptions::default()
         };
-        let (cpu0, t0) = (process_cpu_seconds(), Instant::now());
-        let (_, last) = fit(sdf, samples, &timed, |_, _| true);
+        // The clock starts after the first step: a fit's one-off space pool (nearest-sample distances)
+        // is not a step, and PyTorch's script builds its pool before its clock starts too.
+        let mut start = None;
+        let (_, last) = fit(sdf, samples, &timed, |step, _| {
+            if step == 0 {
+                start = Some((process_cpu_seconds(), Instant::now()));
+            }
+            true
+        });
+        let (cpu0, t0) = start.expect("the timed fit runs steps");
         let wall = t0.elapsed().as_secs_f64();
         let cpu = process_cpu_seconds().zip(cpu0).map(|(b, a)| (b - a) / wall);
         Measured {
             threads,
-            steps_per_second: TIMED_STEPS as f64 / wall,
+            steps_per_second: (TIMED_STEPS - 1) as f64 / wall,
             cpu_over_wall: cpu,
             first_loss,
             last_loss: last.surface,

@@ -12,7 +12,7 @@ use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::SplitMix64;
-use crate::recon::ops::softplus_tangent_fused;
+use crate::recon::ops::{MlpShape, mlp_fused};
 
 /// Octaves of the positional encoding (1, 2, ..., 32 cycles per 2 pi units), as IDR and REC-MV use.
 pub const FREQUENCIES: usize = 6;
@@ -126,19 +126,33 @@ impl SdfNet {
         Self { hidden, output }
     }
 
-    /// Runs the layers on encoded rows stacked in blocks of `rows` (primal, then any tangents);
-    /// returns `[blocks * rows, 1]` without the output bias on the tangent blocks.
-    fn forward_stacked(&self, mut y: Tensor<2>, rows: usize) -> Tensor<2> {
-        for layer in &self.hidden {
-            y = softplus_tangent_fused(y.matmul(layer.weight.val()), layer.bias.val(), rows, BETA);
-        }
-        y.matmul(self.output.weight.val())
+    /// The sizes the fused op runs.
+    fn shape(&self) -> MlpShape {
+        let [inputs, width] = self
+            .hidden
+            .first()
+            .map_or(self.output.weight.dims(), |l| l.weight.dims());
+        MlpShape::new(inputs, width, self.hidden.len())
+    }
+
+    /// Every layer's weight and bias as one flat tracked vector, the layout the fused op reads.
+    fn flat_parameters(&self) -> Tensor<1> {
+        let parts = self
+            .hidden
+            .iter()
+            .chain(std::iter::once(&self.output))
+            .flat_map(|l| {
+                let [i, o] = l.weight.dims();
+                [l.weight.val().reshape([i * o]), l.bias.val()]
+            })
+            .collect();
+        Tensor::cat(parts, 0)
     }
 
     /// The SDF (network units) at encoded points; with `tangents` the encoding holds four blocks.
     pub fn forward(&self, encoded: Tensor<2>, rows: usize, tangents: bool) -> (Tensor<2>, Option<Tensor<2>>) {
-        let out = self.forward_stacked(encoded, rows);
-        let value = out.clone().narrow(0, 0, rows) + self.output.bias.val().unsqueeze::<2>();
+        let out = mlp_fused(encoded, self.flat_parameters(), self.shape(), rows, BETA);
+        let value = out.clone().narrow(0, 0, rows);
         let gradient = tangents.then(|| out.narrow(0, rows, 3 * rows).reshape([3, rows]).transpose());
         (value, gradient)
     }
