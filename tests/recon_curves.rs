@@ -184,7 +184,8 @@ fn a_wrong_curve_is_held_at_the_template_outline() {
     // Curves with right labels may be held too when the template matched the masks as well (a few
     // pixels at this size); the neckline moves the most from its template and stays.
     assert_eq!(held(GarmentType::LongSleeveUpper, CurveName::Neck), Some(false));
-    // Nothing shows the pants' waist under the shirt: it stays where the template has it.
+    // Nothing shows the pants' waist under the shirt, and the template has it more than the cover above
+    // the shirt's hem: it stays where the template has it.
     assert_eq!(held(GarmentType::LongPants, CurveName::UpperBottom), Some(true));
     let said = progress.0.lock().unwrap().iter().any(|e| {
         matches!(e, ProgressEvent::Warning { message } if message.starts_with("long_pants left_pant: held"))

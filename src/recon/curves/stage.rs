@@ -452,7 +452,7 @@ pub fn fit_curves(
             &[(format!("{}_px", curves[i].name), losses.reprojection_px)],
         );
     }
-    let per_curve: Vec<CurveReport> = curves
+    let mut per_curve: Vec<CurveReport> = curves
         .iter()
         .enumerate()
         .map(|(i, c)| {
@@ -480,6 +480,7 @@ pub fn fit_curves(
             *curve = initial.clone();
         }
     }
+    lift_hidden_waists(&mut curves, &mut per_curve);
     let observed: Vec<Curve3d> = curves
         .iter()
         .zip(&per_curve)
@@ -495,6 +496,32 @@ pub fn fit_curves(
         solves,
         curves,
         per_curve,
+    }
+}
+
+/// How far above the hem of the garment over it a waist that no view shows lies at least (canonical
+/// metres): a top that covered its bottom by less would show the waistband as the person bends and
+/// walks. The template's waist height is a body-proportion guess that can sit under a short top's hem.
+pub const HIDDEN_WAIST_COVER: f64 = 0.05;
+
+/// Raises each held bottom waist to [`HIDDEN_WAIST_COVER`] above the observed hem of the upper garment,
+/// where the template put it lower; a raised waist is no longer held, so the alignment moves the
+/// bottom's waist with it.
+fn lift_hidden_waists(curves: &mut [Curve3d], reports: &mut [CurveReport]) {
+    let hem = curves
+        .iter()
+        .zip(reports.iter())
+        .filter(|(c, r)| c.name == CurveName::UpperBottom && !c.garment.is_bottom() && !r.held)
+        .map(|(c, _)| c.centroid()[1])
+        .reduce(f64::min);
+    let Some(hem) = hem else { return };
+    for (curve, report) in curves.iter_mut().zip(reports.iter_mut()) {
+        let hidden_waist = curve.name == CurveName::UpperBottom && curve.garment.is_bottom() && report.held;
+        let lift = hem + HIDDEN_WAIST_COVER - curve.centroid()[1];
+        if hidden_waist && lift > 0.0 {
+            curve.center[1] += lift;
+            report.held = false;
+        }
     }
 }
 
@@ -561,14 +588,69 @@ mod tests {
         out
     }
 
-    #[test]
-    fn only_a_solve_that_stopped_short_is_warned_about() {
+    /// The embedded body's long-sleeved top and long pants templates.
+    fn top_and_pants() -> Vec<Template> {
         let body = BodyModel::embedded().unwrap();
         let shaped = body.shaped(&[]).unwrap();
-        let templates: Vec<Template> = [GarmentType::LongSleeveUpper, GarmentType::LongPants]
+        [GarmentType::LongSleeveUpper, GarmentType::LongPants]
             .iter()
             .map(|&g| make_template(&body, &shaped, g).unwrap())
-            .collect();
+            .collect()
+    }
+
+    /// A waist under a top sits at least the cover above the top's hem, and is left where it is when the
+    /// template has it higher or when no hem was seen.
+    #[test]
+    fn a_hidden_waist_is_raised_above_the_hem_that_covers_it() {
+        let templates = top_and_pants();
+        let initial = curves_from_templates(&templates);
+        let index = |g: GarmentType| {
+            initial
+                .iter()
+                .position(|c| c.garment == g && c.name == CurveName::UpperBottom)
+                .unwrap()
+        };
+        let (hem, waist) = (index(GarmentType::LongSleeveUpper), index(GarmentType::LongPants));
+        let waist_y = initial[waist].centroid()[1];
+        let reports = |hem_held| -> Vec<CurveReport> {
+            (0..initial.len())
+                .map(|i| CurveReport {
+                    garment: initial[i].garment,
+                    curve: initial[i].name,
+                    keyframes_seen: 0,
+                    rigid: FitLosses::default(),
+                    nonrigid: FitLosses::default(),
+                    held: i == waist || (i == hem && hem_held),
+                })
+                .collect()
+        };
+        for (hem_at, hem_held, want) in [
+            (waist_y - 0.01, false, waist_y - 0.01 + HIDDEN_WAIST_COVER),
+            (waist_y - 0.08, false, waist_y),
+            (waist_y - 0.01, true, waist_y),
+        ] {
+            let mut curves = initial.clone();
+            curves[hem] = moved(&initial[hem], [0.0, hem_at - initial[hem].centroid()[1], 0.0]);
+            let mut per_curve = reports(hem_held);
+            lift_hidden_waists(&mut curves, &mut per_curve);
+            let got = curves[waist].centroid()[1];
+            assert!(
+                (got - want).abs() < 1e-9,
+                "waist at {got}, want {want} (hem at {hem_at})"
+            );
+            assert_eq!(
+                per_curve[waist].held,
+                want == waist_y,
+                "held only where it stayed"
+            );
+            let drift = [0, 2].map(|k| (curves[waist].centroid()[k] - initial[waist].centroid()[k]).abs());
+            assert!(drift.iter().all(|d| *d < 1e-12), "the waist moves only up");
+        }
+    }
+
+    #[test]
+    fn only_a_solve_that_stopped_short_is_warned_about() {
+        let templates = top_and_pants();
         let solve = |converged| Solve {
             iterations: 2000,
             converged,
