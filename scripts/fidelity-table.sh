@@ -13,6 +13,8 @@ for outfit in long_sleeve_upper,long_pants dress short_sleeve_upper,skirt; do
     for noise in 0 1; do
       dir="$out/${outfit//,/+}-$motion-n$noise"
       "$bin" synth --out "$dir/capture" --garments "$outfit" --motion "$motion" --noise "$noise" --frames "$frames" --seed 7 >/dev/null
+      # A result folder holds stage checkpoints that a rerun would resume from: start afresh.
+      rm -rf "$dir/result"
       # shellcheck disable=SC2086
       "$bin" reconstruct "$dir/capture" --garments "$outfit" ${RECMV_RECONSTRUCT_FLAGS:-} --out "$dir/result" >/dev/null 2>&1
       "$bin" eval --result "$dir/result" --gt "$dir/capture/gt" --frame-stride 3 >/dev/null
