@@ -515,10 +515,13 @@ fn lift_hidden_waists(curves: &mut [Curve3d], reports: &mut [CurveReport]) {
         .map(|(c, _)| c.centroid()[1])
         .reduce(f64::min);
     let Some(hem) = hem else { return };
-    for (curve, report) in curves.iter_mut().zip(reports.iter_mut()) {
-        let hidden_waist = curve.name == CurveName::UpperBottom && curve.garment.is_bottom() && report.held;
+    let hidden_waists = curves
+        .iter_mut()
+        .zip(reports.iter_mut())
+        .filter(|(c, r)| c.name == CurveName::UpperBottom && c.garment.is_bottom() && r.held);
+    for (curve, report) in hidden_waists {
         let lift = hem + HIDDEN_WAIST_COVER - curve.centroid()[1];
-        if hidden_waist && lift > 0.0 {
+        if lift > 0.0 {
             curve.center[1] += lift;
             report.held = false;
         }
