@@ -7,7 +7,8 @@ out=${1:-target/fidelity}
 frames=${2:-60}
 bin=${RECMV_BIN:-target/release/recmv}
 mkdir -p "$out"
-printf '%-36s %-7s %-5s %-20s %8s %8s %8s %8s\n' outfit motion noise garment CD_cm CCVdiff accel IoU
+# IoU_gt is the truth's own IoU against the same (noisy) labels: what a perfect result would score.
+printf '%-36s %-7s %-5s %-20s %8s %8s %8s %8s %8s\n' outfit motion noise garment CD_cm CCVdiff accel IoU IoU_gt
 for outfit in long_sleeve_upper,long_pants dress short_sleeve_upper,skirt; do
   for motion in rotate walk; do
     for noise in 0 1; do
@@ -22,8 +23,9 @@ for outfit in long_sleeve_upper,long_pants dress short_sleeve_upper,skirt; do
 import json, sys
 r = json.load(open(sys.argv[1]))
 for g in r["garments"]:
-    iou = g.get("iou_mean")
-    print(f'{sys.argv[2]:<36} {sys.argv[3]:<7} {sys.argv[4]:<5} {g["name"]:<20} {g["cd_cm_mean"]:8.3f} {g["ccv_cm_diff"]:8.3f} {g["accel_cm_result"]:8.3f} {iou if iou is None else round(iou,3)!s:>8}')
+    iou, ceiling = (g.get(k) for k in ("iou_mean", "iou_truth_mean"))
+    cell = lambda v: f'{"-" if v is None else round(v, 3)!s:>8}'
+    print(f'{sys.argv[2]:<36} {sys.argv[3]:<7} {sys.argv[4]:<5} {g["name"]:<20} {g["cd_cm_mean"]:8.3f} {g["ccv_cm_diff"]:8.3f} {g["accel_cm_result"]:8.3f} {cell(iou)} {cell(ceiling)}')
 for c in r.get("curves", []):
     posed = c.get("posed_cm")
     print(f'{"":<50} curve {c["garment"] + " " + c["curve"]:<31} canonical {c["error_cm"]:6.2f}  posed {"-" if posed is None else f"{posed:6.2f}"}')

@@ -137,7 +137,7 @@ fn a_one_centimetre_normal_offset_gives_cd_of_one_centimetre() {
         }
         assert!(g.ccv_cm_diff.unwrap() < 1e-4 && g.ccv_cm_signed_diff.unwrap().abs() < 1e-4);
         assert!(g.accel_cm_result.unwrap() < 1e-4 && g.accel_cm_truth.unwrap() < 1e-4);
-        assert!(g.iou_mean.is_none() && g.iou_per_frame.is_none());
+        assert!(g.iou_mean.is_none() && g.iou_per_frame.is_none() && g.iou_truth_mean.is_none());
     }
     // JSON round trip, and the table has a row per garment with its CD.
     let path = dir.path().join("report.json");
@@ -269,6 +269,9 @@ fn mask_iou_through_a_mask_source() {
     let report = run(dir.path(), &options(), Some(&own)).unwrap();
     for g in &report.garments {
         assert_eq!(g.iou_mean, Some(1.0), "{}", g.name);
+        // The truth is 1 cm smaller in radius than the labels it is scored against here.
+        let ceiling = g.iou_truth_mean.unwrap();
+        assert!(ceiling > 0.9 && ceiling < 0.97, "{}: {ceiling}", g.name);
     }
     assert_eq!(
         report.garments[0].iou_per_frame,
@@ -280,6 +283,7 @@ fn mask_iou_through_a_mask_source() {
     for g in &report.garments {
         let iou = g.iou_mean.unwrap();
         assert!(iou > 0.9 && iou < 0.97, "{}: {iou}", g.name);
+        assert_eq!(g.iou_truth_mean, Some(1.0), "{}", g.name);
     }
     assert!(
         report

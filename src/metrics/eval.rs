@@ -97,6 +97,10 @@ pub struct GarmentReport {
     /// Per evaluated frame; `null` where the mask source had no label mask.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub iou_per_frame: Option<Vec<Option<f64>>>,
+    /// The truth's own mean IoU against the same labels and occluders: the most a result can score where
+    /// the labels or the captured body are noisy (1 on clean synthetic captures).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iou_truth_mean: Option<f64>,
 }
 
 /// The evaluation of one result against its ground truth.
@@ -128,14 +132,15 @@ impl EvalReport {
 
     /// A fixed-width table: one row per garment, distances in cm, `-` where a number is undefined.
     pub fn to_table(&self) -> String {
-        const HEAD: [&str; 7] = [
+        const HEAD: [&str; 8] = [
             "CD",
             "CCV res",
             "CCV gt",
             "CCV diff",
             "accel res",
             "accel gt",
-            "IoU",
+            "IoU res",
+            "IoU gt",
         ];
         let w = self
             .garments
@@ -169,6 +174,7 @@ impl EvalReport {
                 g.accel_cm_result,
                 g.accel_cm_truth,
                 g.iou_mean,
+                g.iou_truth_mean,
             ];
             for v in values {
                 let _ = write!(s, "{:>11}", cell(v));
@@ -554,6 +560,9 @@ pub fn eval(
     let ious = masks
         .map(|m| mask_ious(m, &names, &results, &evaluated))
         .transpose()?;
+    let truth_ious = masks
+        .map(|m| mask_ious(m, &names, &truths, &evaluated))
+        .transpose()?;
 
     let mut garments = Vec::with_capacity(names.len());
     for (g, name) in names.iter().enumerate() {
@@ -586,9 +595,9 @@ pub fn eval(
             &ccv_per_pair_on_surface(&gt.frames, &gt.faces)?,
         )?;
         let iou_per_frame = ious.as_ref().map(|all| all[g].clone());
-        let iou_mean = iou_per_frame
-            .as_ref()
-            .and_then(|v| mean(&v.iter().flatten().copied().collect::<Vec<f64>>()));
+        let mean_iou = |v: &Vec<Option<f64>>| mean(&v.iter().flatten().copied().collect::<Vec<f64>>());
+        let iou_mean = iou_per_frame.as_ref().and_then(mean_iou);
+        let iou_truth_mean = truth_ious.as_ref().and_then(|all| mean_iou(&all[g]));
         garments.push(GarmentReport {
             name: name.clone(),
             cd_cm_mean: mean(&cd_cm_per_frame).unwrap_or(f64::NAN),
@@ -604,6 +613,7 @@ pub fn eval(
             accel_cm_truth: mean(&accel_per_triple(&gt.frames)?),
             iou_mean,
             iou_per_frame,
+            iou_truth_mean,
         });
     }
     let (result_curves, truth_curves) = (result.join("curves.json"), truth.join("curves3d.json"));

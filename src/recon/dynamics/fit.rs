@@ -60,6 +60,10 @@ pub struct DynamicsOptions {
     /// top and pants (rotate, seed 3, 20 frames, 256 px) it moved exact poses (noise 0) by 0.28 degrees
     /// mean over the joints at the same CD, and took jittered ones (noise 1) from 1.40 to 1.66 degrees from
     /// the truth, the top's CD 0.794 -> 0.863 cm: the silhouettes trade pose against the garments' shape.
+    /// At full size (rotate, seed 3, noise 1, 60 frames, 512 px) 100 iterations took the joints from
+    /// 1.53 to 1.42 degrees from the truth with pants CD 0.812 -> 0.857 and top 0.683 -> 0.604 cm, and
+    /// 300 took them to 1.48 degrees while accel rose from 0.20 to 0.66 cm/frame² (truth 0.19) and mask
+    /// IoU to 0.937 / 0.932, above the truth's own 0.860 / 0.923: the corrections fit the labels' noise.
     pub refine_pose: bool,
     pub seed: u64,
 }
