@@ -81,11 +81,12 @@ impl Preset {
     /// The dynamics stage's sizes (per-frame deformation and pose refinement); `None` poses the
     /// registered meshes by skinning alone.
     pub fn dynamics(self) -> Option<DynamicsOptions> {
-        // `recmv demo` with 150 iterations: the top's CD 0.442 -> 0.404 cm and the pants' 0.460 -> 0.451
-        // against the same run without the stage, and 64 s of a 186 s run; 100 keep the demo under 3 minutes.
+        // Top and pants rotating at noise 1 (seed 3, 60 frames, 512 px), CD pants / top: 0.812 / 0.683 cm
+        // at 100 iterations, 0.799 / 0.674 at 200, 0.747 / 0.661 at 300, accel 0.196-0.199 cm/frame²
+        // throughout (truth 0.193); a walking dress (seed 3, noise 0): 1.047, 1.048, 1.034 cm.
         let iterations = match self {
             Preset::Preview => return None,
-            Preset::Standard => 100,
+            Preset::Standard => 300,
             Preset::High => 300,
         };
         Some(DynamicsOptions {
@@ -120,21 +121,21 @@ impl std::str::FromStr for Preset {
 
 /// Each stage's share of a run's wall time, per preset, measured with `recmv demo --preset P` (60 frames at
 /// 512x512, 2 threads, the release build) from report.json's stage timings: preview as the mean of the
-/// rotate and walk motions before the surface stages existed, standard as the mean of rotate and walk with
-/// them, high on rotate. Preview does not run the surface stages; a stage not listed weighs as little as the
+/// rotate and walk motions before the surface stages existed, standard on rotate with 300 dynamics steps
+/// (112 s), high on rotate. Preview does not run the surface stages; a stage not listed weighs as little as the
 /// least listed one.
 const STAGE_SHARES: [(&str, [f64; 3]); 8] = [
     // (stage, [preview, standard, high])
-    ("templates", [0.098, 0.0027, 0.0020]),
-    ("curves2d", [0.031, 0.0013, 0.0009]),
-    ("curves", [0.848, 0.029, 0.016]),
-    ("surface", [0.011, 0.757, 0.870]),
-    ("register", [0.011, 0.207, 0.109]),
-    // Against surface's share: 64 s of dynamics (150 iterations, 12k vertices) to 80 s of surface in one
-    // demo run, scaled to each preset's iterations and (high) twice the vertices; not measured under high.
-    ("dynamics", [0.011, 0.40, 0.50]),
-    ("pose", [0.012, 0.0010, 0.0004]),
-    ("report", [0.011, 0.0020, 0.0016]),
+    ("templates", [0.098, 0.0021, 0.0020]),
+    ("curves2d", [0.031, 0.0009, 0.0009]),
+    ("curves", [0.848, 0.024, 0.016]),
+    ("surface", [0.011, 0.108, 0.870]),
+    ("register", [0.011, 0.083, 0.109]),
+    // High: against surface's share, 64 s of dynamics (150 iterations, 12k vertices) to 80 s of surface in
+    // one demo run, scaled to its iterations and twice the vertices; not measured under high.
+    ("dynamics", [0.011, 0.78, 0.50]),
+    ("pose", [0.012, 0.0041, 0.0004]),
+    ("report", [0.011, 0.0014, 0.0016]),
 ];
 
 /// The expected share of `stage` under `preset`.

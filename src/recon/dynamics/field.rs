@@ -52,7 +52,10 @@ pub const TRANS_SCALE: f32 = 2.0;
 pub struct Motion {
     pub hidden: Vec<Dense>,
     pub output: Dense,
-    /// `[garments * frames, code_size]`, garment-major.
+    /// Coefficients `[garments * k, code_size]` (garment-major) of each garment's latent codes on the
+    /// lowest `k = code_frequencies(frames)` DCT frequencies over the frames: codes smooth in time by
+    /// construction, so a batch's gradient moves its neighbours' codes too and no frame's code can
+    /// follow its labels' frame-to-frame noise (one free code per frame did: accel rose above the truth's).
     pub codes: Param<Tensor<2>>,
     /// Coefficients `[k, 72]` and `[k, 3]` of the pose and translation corrections on the lowest `k` DCT
     /// frequencies over the frames, in units of `POSE_SCALE` and `TRANS_SCALE`: corrections smooth in
@@ -70,7 +73,8 @@ pub struct MotionWeights {
     pub frames: usize,
     /// Per layer, input to output: the weight `[inputs, outputs]` row-major, then the bias.
     pub layers: Vec<(Vec<f32>, Vec<f32>)>,
-    /// `[garments * frames, code_size]` row-major, and the corrections' coefficients `[k, 72]`, `[k, 3]`.
+    /// The codes' coefficients `[garments * code_frequencies(frames), code_size]` row-major, and the
+    /// corrections' coefficients `[k, 72]`, `[k, 3]`.
     pub codes: Vec<f32>,
     pub pose: Vec<f32>,
     pub trans: Vec<f32>,
@@ -80,6 +84,12 @@ pub struct MotionWeights {
 /// the lowest third of each 30-frame window), at least four.
 pub fn correction_frequencies(frames: usize) -> usize {
     (frames / 6).max(4).min(frames.max(1))
+}
+
+/// DCT frequencies the latent codes span over `frames`: the lowest third, the band REC-MV's skeleton
+/// smoothness keeps (frequencies 0..9 of 30-frame windows), at least four.
+pub fn code_frequencies(frames: usize) -> usize {
+    frames.div_ceil(3).max(4).min(frames.max(1))
 }
 
 /// The orthonormal DCT-II basis `[count, frames]`: row k is `cos(pi k (t + 1/2) / frames)`, scaled.
@@ -110,21 +120,14 @@ fn dense(rng: &mut SplitMix64, shape: [usize; 2], std: f32, device: &Device) -> 
     }
 }
 
-/// Codes of `garments` over `frames`, temporally smooth as REC-MV starts them: random coefficients on the
-/// lowest fifth of the DCT frequencies only.
+/// Code coefficients of `garments` over `frames`, as REC-MV starts its codes: random on the lowest fifth
+/// of the DCT frequencies, zero above.
 fn smooth_codes(rng: &mut SplitMix64, garments: usize, frames: usize, size: usize) -> Vec<f32> {
-    let low = (frames / 5).max(1);
-    let basis = dct_basis(low, frames);
-    let mut out = vec![0.0f32; garments * frames * size];
+    let (low, k) = ((frames / 5).max(1), code_frequencies(frames));
+    let mut out = vec![0.0f32; garments * k * size];
     for g in 0..garments {
-        let coefficients = normals(rng, low * size, 0.1);
-        for t in 0..frames {
-            for c in 0..size {
-                out[(g * frames + t) * size + c] = (0..low)
-                    .map(|k| coefficients[k * size + c] * basis[k * frames + t])
-                    .sum();
-            }
-        }
+        let coefficients = normals(rng, low.min(k) * size, 0.1);
+        out[g * k * size..][..coefficients.len()].copy_from_slice(&coefficients);
     }
     out
 }
@@ -144,7 +147,11 @@ impl Motion {
         Self {
             hidden,
             output,
-            codes: param(codes, [garments * frames, config.code_size], device),
+            codes: param(
+                codes,
+                [garments * code_frequencies(frames), config.code_size],
+                device,
+            ),
             pose: Param::from_tensor(Tensor::zeros([correction_frequencies(frames), POSE_LEN], device)),
             trans: Param::from_tensor(Tensor::zeros([correction_frequencies(frames), 3], device)),
             frames,
@@ -184,7 +191,7 @@ impl Motion {
                 .iter()
                 .zip(widths.windows(2))
                 .all(|((w, b), io)| w.len() == io[0] * io[1] && b.len() == io[1])
-            && weights.codes.len() == garments * frames * config.code_size
+            && weights.codes.len() == garments * code_frequencies(frames) * config.code_size
             && weights.pose.len() == k * POSE_LEN
             && weights.trans.len() == k * 3;
         if !fits {
@@ -205,7 +212,7 @@ impl Motion {
             output,
             codes: param(
                 weights.codes.clone(),
-                [garments * frames, config.code_size],
+                [garments * code_frequencies(frames), config.code_size],
                 device,
             ),
             pose: param(weights.pose.clone(), [k, POSE_LEN], device),
@@ -222,7 +229,7 @@ impl Motion {
             TensorData::new(encode(&unit, false), [points.len(), ENCODED]),
             &device,
         );
-        let code = self.codes.val().narrow(0, code_row, 1);
+        let code = self.code(code_row);
         let first = &self.hidden[0];
         let w = first.weight.val();
         let [inputs, _] = w.dims();
@@ -235,6 +242,17 @@ impl Motion {
         }
         (y.matmul(self.output.weight.val()) + self.output.bias.val().unsqueeze::<2>())
             .mul_scalar(OFFSET_SCALE)
+    }
+
+    /// The latent code `[1, code_size]` of row `garment * frames + frame`.
+    pub fn code(&self, code_row: usize) -> Tensor<2> {
+        let frames = self.frames.max(1);
+        let (garment, frame) = (code_row / frames, code_row % frames);
+        let k = code_frequencies(frames);
+        let basis = dct_basis(k, frames);
+        let row: Vec<f32> = (0..k).map(|j| basis[j * frames + frame]).collect();
+        let row = Tensor::<2>::from_data(TensorData::new(row, [1, k]), &self.codes.val().device());
+        row.matmul(self.codes.val().narrow(0, garment * k, k))
     }
 
     /// Pose and translation corrections of frames `[start, start + count)`, in radians and metres; the
@@ -332,6 +350,46 @@ mod tests {
         assert!(Motion::from_weights(&narrower, 2, &device).is_none());
     }
 
+    /// Whatever the coefficients, a garment's code trajectory has no DCT frequency above the lowest third,
+    /// and each frame's code is the basis row times the coefficients.
+    #[test]
+    fn codes_are_band_limited_whatever_their_coefficients() {
+        let device = Device::flex();
+        let (frames, size) = (30, FieldConfig::default().code_size);
+        let mut motion = Motion::new(&FieldConfig::default(), 2, frames, 3, &device);
+        let k = code_frequencies(frames);
+        assert_eq!(k, 10);
+        let coefficients = normals(&mut SplitMix64::new(8), 2 * k * size, 1.0);
+        motion.codes = param(coefficients.clone(), [2 * k, size], &device);
+        let basis = dct_basis(frames, frames);
+        let trajectory = |g: usize, c: usize| -> Vec<f32> {
+            (0..frames)
+                .map(|t| {
+                    motion
+                        .code(g * frames + t)
+                        .into_data()
+                        .try_to_vec::<f32>()
+                        .unwrap()[c]
+                })
+                .collect()
+        };
+        for (g, c) in [(0, 0), (1, 5), (1, size - 1)] {
+            let codes = trajectory(g, c);
+            for f in 0..frames {
+                let projected: f32 = (0..frames).map(|t| basis[f * frames + t] * codes[t]).sum();
+                let want = if f < k {
+                    coefficients[(g * k + f) * size + c]
+                } else {
+                    0.0
+                };
+                assert!(
+                    (projected - want).abs() < 1e-4,
+                    "garment {g} channel {c} frequency {f}: {projected}"
+                );
+            }
+        }
+    }
+
     /// Fresh codes carry no frequency above the lowest fifth, and a fresh network moves points by less
     /// than a millimetre.
     #[test]
@@ -339,7 +397,10 @@ mod tests {
         let device = Device::flex();
         let frames = 40;
         let motion = Motion::new(&FieldConfig::default(), 2, frames, 3, &device);
-        let codes = motion.codes.val().into_data().try_to_vec::<f32>().unwrap();
+        let codes: Vec<f32> = (0..2 * frames)
+            .flat_map(|row| motion.code(row).into_data().try_to_vec::<f32>().unwrap())
+            .collect();
+        assert!(codes.iter().any(|c| c.abs() > 1e-2), "the codes would be zeros");
         let size = FieldConfig::default().code_size;
         let basis = dct_basis(frames, frames);
         for g in 0..2 {

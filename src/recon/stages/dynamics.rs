@@ -64,7 +64,8 @@ fn curve_index(prepared: &Prepared, registered: &Registered) -> (Vec<CurveName>,
 impl Stage for Dynamics {
     type Input<'i> = (&'i Prepared, &'i Observed, &'i Registered);
     type Output = Moved;
-    const CHECKPOINT_VERSION: Option<u32> = Some(1);
+    // 2: the codes are DCT coefficients.
+    const CHECKPOINT_VERSION: Option<u32> = Some(2);
 
     fn run(
         &self,
