@@ -197,3 +197,50 @@ fn the_deformation_field_pulls_a_too_wide_garment_onto_the_silhouettes() {
     );
     assert!(after < 0.7 * before, "{before} -> {after} cm");
 }
+
+#[test]
+fn the_outline_term_reaches_a_garment_shifted_past_the_splats_reach() {
+    let synth = capture(GarmentType::LongPants);
+    let truth = &synth.garments[0].mesh;
+    // 7 cm sideways in the canonical pose: about 4 px at this size, past the splat's 1.25 px disks.
+    let shift = 0.07;
+    let shifted = Mesh::new(
+        truth
+            .vertices
+            .iter()
+            .map(|v| [v[0] + shift, v[1], v[2]])
+            .collect(),
+        truth.faces.clone(),
+    );
+    let captured: Vec<_> = synth.capture.frames.iter().map(|f| (f.pose, f.trans)).collect();
+    let run = |contour_weight: f32| {
+        let options = DynamicsOptions {
+            iterations: 60,
+            contour_weight,
+            ..DynamicsOptions::default()
+        };
+        let motions = fit(&synth, &shifted, captured.clone(), &options);
+        // Mean sideways error left, over vertices and frames, in cm.
+        let frames = &motions.offsets[0];
+        let n = (frames.len() * truth.vertices.len()) as f64;
+        100.0
+            * frames
+                .iter()
+                .flatten()
+                .map(|o| ((shift + o[0]) as f64).abs())
+                .sum::<f64>()
+            / n
+    };
+    let (masks_only, with_outline) = (run(0.0), run(DynamicsOptions::default().contour_weight));
+    println!(
+        "sideways error left: {masks_only:.2} cm by the masks alone, {with_outline:.2} with the outline"
+    );
+    assert!(
+        with_outline < 0.5 * 100.0 * shift as f64,
+        "{with_outline} cm of {shift} m"
+    );
+    assert!(
+        with_outline < 0.7 * masks_only,
+        "{with_outline} vs {masks_only} cm"
+    );
+}

@@ -478,58 +478,77 @@ fn match_entries(truth: &Store, result: &Store) -> Result<usize, MetricsError> {
     Ok(frames)
 }
 
-/// Per garment, per evaluated frame: the IoU of the result's visible rendered mask against the label mask.
+/// Per track set (the result, the truth), per garment, per evaluated frame: the IoU of the set's visible
+/// rendered mask against the label mask. Each frame's occluders and labels are made once for all sets.
 fn mask_ious(
     source: &dyn MaskSource,
     names: &[String],
-    results: &[Track],
+    sets: &[&[Track]],
     frames: &[usize],
-) -> Result<Vec<Vec<Option<f64>>>, MetricsError> {
-    let per_frame: Vec<Result<Vec<Option<f64>>, MetricsError>> = frames
+) -> Result<Vec<Vec<Vec<Option<f64>>>>, MetricsError> {
+    let per_frame: Vec<Result<Vec<Vec<Option<f64>>>, MetricsError>> = frames
         .par_iter()
         .map(|&k| {
-            let (width, height) = source.image_size(k);
             let occluders = source.occluders(k);
-            let mut meshes: Vec<MeshView<'_>> = results
-                .iter()
-                .map(|t| (t.frames[k].as_slice(), t.faces.as_slice()))
-                .collect();
-            meshes.extend(
-                occluders
-                    .iter()
-                    .map(|m| (m.vertices.as_slice(), m.faces.as_slice())),
-            );
-            let masks =
-                visible_silhouettes(&meshes, |p| source.project(k, p), width, height).map_err(|e| {
-                    MetricsError::AtFrame {
-                        frame: k,
-                        source: Box::new(e),
-                    }
-                })?;
-            names
-                .iter()
-                .zip(&masks)
-                .map(|(garment, rendered)| {
-                    let Some(label) = source.label_mask(k, garment) else {
-                        return Ok(None);
-                    };
-                    if label.len() != rendered.len() {
-                        return Err(MetricsError::LabelMask {
-                            frame: k,
-                            garment: garment.clone(),
-                            expected: rendered.len(),
-                            found: label.len(),
-                        });
-                    }
-                    iou(rendered, &label).map(Some)
-                })
+            let labels: Vec<Option<Vec<bool>>> = names.iter().map(|g| source.label_mask(k, g)).collect();
+            sets.iter()
+                .map(|tracks| frame_ious(source, k, (names, &labels), tracks, &occluders))
                 .collect()
         })
         .collect::<Vec<_>>();
     let per_frame = in_order(per_frame)?;
-    Ok((0..names.len())
-        .map(|g| per_frame.iter().map(|row| row[g]).collect())
+    Ok((0..sets.len())
+        .map(|s| {
+            (0..names.len())
+                .map(|g| per_frame.iter().map(|row| row[s][g]).collect())
+                .collect()
+        })
         .collect())
+}
+
+/// One frame's IoU per garment of `tracks` drawn with `occluders`, against `labels` (None: no label).
+fn frame_ious(
+    source: &dyn MaskSource,
+    k: usize,
+    (names, labels): (&[String], &[Option<Vec<bool>>]),
+    tracks: &[Track],
+    occluders: &[Mesh],
+) -> Result<Vec<Option<f64>>, MetricsError> {
+    let (width, height) = source.image_size(k);
+    let mut meshes: Vec<MeshView<'_>> = tracks
+        .iter()
+        .map(|t| (t.frames[k].as_slice(), t.faces.as_slice()))
+        .collect();
+    meshes.extend(
+        occluders
+            .iter()
+            .map(|m| (m.vertices.as_slice(), m.faces.as_slice())),
+    );
+    let masks = visible_silhouettes(&meshes, |p| source.project(k, p), width, height).map_err(|e| {
+        MetricsError::AtFrame {
+            frame: k,
+            source: Box::new(e),
+        }
+    })?;
+    names
+        .iter()
+        .zip(labels)
+        .zip(&masks)
+        .map(|((garment, label), rendered)| {
+            let Some(label) = label else {
+                return Ok(None);
+            };
+            if label.len() != rendered.len() {
+                return Err(MetricsError::LabelMask {
+                    frame: k,
+                    garment: garment.clone(),
+                    expected: rendered.len(),
+                    found: label.len(),
+                });
+            }
+            iou(rendered, label).map(Some)
+        })
+        .collect()
 }
 
 /// Compares the result folder `result` to the ground-truth folder `truth` (see the module doc for the
@@ -557,12 +576,14 @@ pub fn eval(
         results.push(result_store.read_track(name, frames)?);
     }
     let evaluated: Vec<usize> = (0..frames).step_by(options.frame_stride).collect();
-    let ious = masks
-        .map(|m| mask_ious(m, &names, &results, &evaluated))
-        .transpose()?;
-    let truth_ious = masks
-        .map(|m| mask_ious(m, &names, &truths, &evaluated))
-        .transpose()?;
+    let (ious, truth_ious) = match masks {
+        Some(m) => {
+            let mut sets =
+                mask_ious(m, &names, &[results.as_slice(), truths.as_slice()], &evaluated)?.into_iter();
+            (sets.next(), sets.next())
+        }
+        None => (None, None),
+    };
 
     let mut garments = Vec::with_capacity(names.len());
     for (g, name) in names.iter().enumerate() {

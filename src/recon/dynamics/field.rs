@@ -94,19 +94,20 @@ pub fn code_frequencies(frames: usize) -> usize {
 
 /// The orthonormal DCT-II basis `[count, frames]`: row k is `cos(pi k (t + 1/2) / frames)`, scaled.
 pub fn dct_basis(count: usize, frames: usize) -> Vec<f32> {
+    (0..count)
+        .flat_map(|k| (0..frames).map(move |t| dct_value(k, t, frames)))
+        .collect()
+}
+
+/// Entry (k, t) of `dct_basis(_, frames)`: one frame's column needs no whole basis.
+fn dct_value(k: usize, t: usize, frames: usize) -> f32 {
     let n = frames.max(1) as f64;
-    let mut out = Vec::with_capacity(count * frames);
-    for k in 0..count {
-        let scale = if k == 0 {
-            (1.0 / n).sqrt()
-        } else {
-            (2.0 / n).sqrt()
-        };
-        for t in 0..frames {
-            out.push((scale * (std::f64::consts::PI * k as f64 * (t as f64 + 0.5) / n).cos()) as f32);
-        }
-    }
-    out
+    let scale = if k == 0 {
+        (1.0 / n).sqrt()
+    } else {
+        (2.0 / n).sqrt()
+    };
+    (scale * (std::f64::consts::PI * k as f64 * (t as f64 + 0.5) / n).cos()) as f32
 }
 
 fn param(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Param<Tensor<2>> {
@@ -249,8 +250,7 @@ impl Motion {
         let frames = self.frames.max(1);
         let (garment, frame) = (code_row / frames, code_row % frames);
         let k = code_frequencies(frames);
-        let basis = dct_basis(k, frames);
-        let row: Vec<f32> = (0..k).map(|j| basis[j * frames + frame]).collect();
+        let row: Vec<f32> = (0..k).map(|j| dct_value(j, frame, frames)).collect();
         let row = Tensor::<2>::from_data(TensorData::new(row, [1, k]), &self.codes.val().device());
         row.matmul(self.codes.val().narrow(0, garment * k, k))
     }
@@ -270,12 +270,15 @@ impl Motion {
             .collect();
         let free = Tensor::<2>::from_data(TensorData::new(free, [1, POSE_LEN]), &device);
         let k = correction_frequencies(self.frames);
-        let basis = dct_basis(k, self.frames);
         let rows: Vec<f32> = (start..start + count)
             .flat_map(|t| {
-                (0..k)
-                    .map(|j| basis.get(j * self.frames + t).copied().unwrap_or(0.0))
-                    .collect::<Vec<_>>()
+                (0..k).map(move |j| {
+                    if t < self.frames {
+                        dct_value(j, t, self.frames)
+                    } else {
+                        0.0
+                    }
+                })
             })
             .collect();
         let rows = Tensor::<2>::from_data(TensorData::new(rows, [count, k]), &device);

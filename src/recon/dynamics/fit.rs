@@ -1,6 +1,7 @@
 //! The dynamics loop: every frame's garments as `LBS(x + D(x, z_t); W(x + D), θ_t + δθ_t) + trans_t + δt_t`,
-//! scored against the frame's parsing masks (soft splat, body and other garments occluding) and its 2D
-//! feature curves, with REC-MV's regularizers; one Adam step on network, codes and poses per batch.
+//! scored against the frame's parsing masks (soft splat, body and other garments occluding), the masks'
+//! outlines (`contour`) and its 2D feature curves, with REC-MV's regularizers; one Adam step on network,
+//! codes and poses per batch.
 //!
 //! The masks' and curves' gradients at the posed vertices are closed form (`render::splat`, the camera's
 //! Jacobian); they enter the graph as a linear surrogate `Σ g·x_t`, whose gradient through skinning and the
@@ -11,6 +12,7 @@ use burn::prelude::*;
 use burn::tensor::{Int, TensorData};
 use rayon::prelude::*;
 
+use super::contour::{Layers, chamfer, edge_faces, rim_vertices, undilate};
 use super::field::{FieldConfig, Motion, MotionWeights, dct_basis};
 use super::kinematics::{Skeleton, skin};
 use crate::body::{BodyModel, NUM_JOINTS, POSE_LEN, ShapedBody, WeightSource};
@@ -20,6 +22,7 @@ use crate::metrics::SplitMix64;
 use crate::recon::surface::consistency::Views;
 use crate::recon::surface::igr::cosine_rate;
 use crate::recon::surface::net::Normalization;
+use crate::recon::surface::views::DILATION;
 use crate::render::splat::{SplatError, SplatOptions, layered_occluder, silhouette_loss};
 use crate::render::{MeshView, RasterOptions, RenderError, rasterize_world};
 
@@ -56,6 +59,12 @@ pub struct DynamicsOptions {
     pub body_weight: f32,
     /// Weight per squared working-size pixel of the curve projection Chamfer.
     pub curve_weight: f32,
+    /// Weight per squared working-size pixel of the silhouette outline Chamfer (`contour`): the mask
+    /// term's reach is the splat's radius, this one's several pixels. Measured at 300 iterations on the
+    /// tuning captures (seeds 3 and 5, 60 frames, 512 px), CD without it / at 0.05 / 0.15 / 0.5: dress walk
+    /// s3 1.058 (motion dropped by the IoU check) / 0.901 / 0.879 / 0.849 cm; top and skirt walk s5 0.602
+    /// and 0.905 / 0.575 and 0.848 / 0.567 and 0.826 / 0.654 and 0.833: past 0.15 the top gets worse.
+    pub contour_weight: f32,
     /// Refine poses and translations (else only the deformation field moves). Off in the presets: on a
     /// top and pants (rotate, seed 3, 20 frames, 256 px) it moved exact poses (noise 0) by 0.28 degrees
     /// mean over the joints at the same CD, and took jittered ones (noise 1) from 1.40 to 1.66 degrees from
@@ -94,6 +103,7 @@ impl Default for DynamicsOptions {
             trans_sigma: 0.02,
             body_weight: 1.0,
             curve_weight: 2e-3,
+            contour_weight: 0.15,
             refine_pose: false,
             seed: 11,
         }
@@ -372,6 +382,8 @@ struct LoopContext<'a> {
     skeleton: Skeleton,
     normalization: Normalization,
     edges: Vec<Vec<[u32; 2]>>,
+    /// Per garment each edge with its faces: where the outline can run.
+    edge_faces: Vec<Vec<([u32; 2], [u32; 2])>>,
     /// `[frames, 72]` and `[frames, 3]`.
     captured_pose: Tensor<2>,
     captured_trans: Tensor<2>,
@@ -405,6 +417,7 @@ impl<'a> LoopContext<'a> {
             skeleton: scene.skeleton(),
             normalization: normalization(&scene.meshes()),
             edges: scene.garments.iter().map(|g| edges(g.mesh)).collect(),
+            edge_faces: scene.garments.iter().map(|g| edge_faces(&g.mesh.faces)).collect(),
             captured_pose: tensor2(poses, [frames, POSE_LEN], device),
             captured_trans: tensor2(trans, [frames, 3], device),
             high_band,
@@ -749,6 +762,9 @@ impl<'a> LoopContext<'a> {
         let all: Vec<f32> = (0..width * height)
             .map(|i| depths.iter().map(|d| d[i]).fold(f32::INFINITY, f32::min))
             .collect();
+        let labels: Vec<Vec<bool>> = (0..worlds.len())
+            .map(|g| undilate(views.target(t, g), width, height, DILATION))
+            .collect();
         let mut loss = 0.0;
         let mut gradients = Vec::with_capacity(worlds.len());
         for (g, world) in worlds.iter().enumerate() {
@@ -765,6 +781,7 @@ impl<'a> LoopContext<'a> {
             loss += mask.loss / worlds.len() as f64;
             let mut gradient = mask.gradient;
             self.add_curve_gradients(t, g, world, &all, camera, &mut gradient);
+            self.add_contour_gradients((g, world), (&depths, &labels), camera, &mut gradient);
             gradients.push(gradient);
         }
         let body_gradient = match self.scene.body_targets.get(t).filter(|b| !b.is_empty()) {
@@ -786,6 +803,69 @@ impl<'a> LoopContext<'a> {
             _ => Vec::new(),
         };
         Ok((loss, gradients, body_gradient))
+    }
+
+    /// The outline Chamfer of garment `g` (its vertices `world`) against its label, its gradient added
+    /// to `gradient`. `depths` are the body's z-buffer and each garment's, `labels` the parsed labels.
+    fn add_contour_gradients(
+        &self,
+        (g, world): (usize, &[[f32; 3]]),
+        (depths, labels): (&[Vec<f32>], &[Vec<bool>]),
+        camera: &Camera,
+        gradient: &mut [[f32; 3]],
+    ) {
+        if self.options.contour_weight <= 0.0 {
+            return;
+        }
+        let (width, height) = self.scene.views.size();
+        let pixels = width * height;
+        let other_depth: Vec<f32> = (0..pixels)
+            .map(|i| {
+                (0..depths.len())
+                    .filter(|&m| m != g + 1)
+                    .map(|m| depths[m][i])
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .collect();
+        let other_labels: Vec<bool> = (0..pixels)
+            .map(|i| (0..labels.len()).any(|k| k != g && labels[k][i]))
+            .collect();
+        let layers = Layers {
+            width,
+            height,
+            own_depth: &depths[g + 1],
+            other_depth: &other_depth,
+            label: &labels[g],
+            other_labels: &other_labels,
+        };
+        let outline = layers.drawn_outline();
+        let projected: Vec<([f32; 2], f32)> = world.iter().map(|&p| camera.project_with_depth(p)).collect();
+        let uv: Vec<[f32; 2]> = projected.iter().map(|(uv, _)| *uv).collect();
+        let rim = rim_vertices(&self.scene.garments[g].mesh.faces, &self.edge_faces[g], &uv);
+        let seen = |z: f32, i: usize| z <= depths[g + 1][i].min(other_depth[i]) + CURVE_DEPTH_TOLERANCE;
+        let on_outline: Vec<(usize, [f32; 2])> = projected
+            .iter()
+            .enumerate()
+            .filter(|&(v, _)| rim[v])
+            .filter_map(|(v, &([u, w], z))| {
+                let (px, py) = (u.round(), w.round());
+                if z <= 0.0 || px < 0.0 || py < 0.0 || px >= width as f32 || py >= height as f32 {
+                    return None;
+                }
+                let i = py as usize * width + px as usize;
+                (outline[i] && seen(z, i)).then_some((v, [u, w]))
+            })
+            .collect();
+        let points: Vec<[f32; 2]> = on_outline.iter().map(|(_, uv)| *uv).collect();
+        let (_, guv) = chamfer(&points, &layers.target_points());
+        let weight = self.options.contour_weight;
+        for ((v, _), d) in on_outline.iter().zip(guv) {
+            let jac = projection_jacobian(camera, world[*v]);
+            let gw = &mut gradient[*v];
+            for c in 0..3 {
+                gw[c] += weight * (jac[0][c] * d[0] + jac[1][c] * d[1]);
+            }
+        }
     }
 
     /// The curve projection Chamfer of garment `g` in frame `t` (visible loop vertices against the detected

@@ -1,6 +1,7 @@
 //! Per-frame garment dynamics (REC-MV section 3.2): a non-rigid deformation field with per-frame codes
 //! applied before skinning, and each frame's pose and translation refined with it, fitted to every frame.
 
+pub mod contour;
 pub mod field;
 pub mod fit;
 pub mod kinematics;

@@ -26,7 +26,7 @@ pub struct CaptureViews {
 }
 
 /// Pixels of the working size a label is widened by: the splat's disks reach past the outline.
-const DILATION: usize = 1;
+pub const DILATION: usize = 1;
 
 /// The integer factor that brings the longer image side to at most `side`.
 fn factor(size: [u32; 2], side: usize) -> usize {
