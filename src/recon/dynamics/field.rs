@@ -86,10 +86,13 @@ pub fn correction_frequencies(frames: usize) -> usize {
     (frames / 6).max(4).min(frames.max(1))
 }
 
-/// DCT frequencies the latent codes span over `frames`: the lowest third, the band REC-MV's skeleton
-/// smoothness keeps (frequencies 0..9 of 30-frame windows), at least four.
+/// DCT frequencies the latent codes span over `frames`: the lowest sixth (60 frames at 30 fps: up to
+/// 2.5 Hz, above a walk's swing), at least four. With the outline term, top and pants rotating at noise 1
+/// (seed 3, 60 frames, 512 px) had accel pants / top 0.236 / 0.250 cm/frame² with a third (truth 0.193 /
+/// 0.214) and 0.202 / 0.228 with a sixth, pants CD 0.640 -> 0.604 cm; walking dress (s3) and skirt (s5)
+/// at noise 0 stayed within 0.012 cm of their CD.
 pub fn code_frequencies(frames: usize) -> usize {
-    frames.div_ceil(3).max(4).min(frames.max(1))
+    frames.div_ceil(6).max(4).min(frames.max(1))
 }
 
 /// The orthonormal DCT-II basis `[count, frames]`: row k is `cos(pi k (t + 1/2) / frames)`, scaled.
@@ -353,7 +356,7 @@ mod tests {
         assert!(Motion::from_weights(&narrower, 2, &device).is_none());
     }
 
-    /// Whatever the coefficients, a garment's code trajectory has no DCT frequency above the lowest third,
+    /// Whatever the coefficients, a garment's code trajectory has no DCT frequency above the lowest sixth,
     /// and each frame's code is the basis row times the coefficients.
     #[test]
     fn codes_are_band_limited_whatever_their_coefficients() {
@@ -361,7 +364,7 @@ mod tests {
         let (frames, size) = (30, FieldConfig::default().code_size);
         let mut motion = Motion::new(&FieldConfig::default(), 2, frames, 3, &device);
         let k = code_frequencies(frames);
-        assert_eq!(k, 10);
+        assert_eq!(k, 5);
         let coefficients = normals(&mut SplitMix64::new(8), 2 * k * size, 1.0);
         motion.codes = param(coefficients.clone(), [2 * k, size], &device);
         let basis = dct_basis(frames, frames);

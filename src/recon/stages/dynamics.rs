@@ -64,8 +64,8 @@ fn curve_index(prepared: &Prepared, registered: &Registered) -> (Vec<CurveName>,
 impl Stage for Dynamics {
     type Input<'i> = (&'i Prepared, &'i Observed, &'i Registered);
     type Output = Moved;
-    // 2: the codes are DCT coefficients.
-    const CHECKPOINT_VERSION: Option<u32> = Some(2);
+    // 2: the codes are DCT coefficients; 3: on a sixth of the frequencies.
+    const CHECKPOINT_VERSION: Option<u32> = Some(3);
 
     fn run(
         &self,
