@@ -122,19 +122,19 @@ impl std::str::FromStr for Preset {
 /// Each stage's share of a run's wall time, per preset, measured with `recmv demo --preset P` (60 frames at
 /// 512x512, 2 threads, the release build) from report.json's stage timings: preview as the mean of the
 /// rotate and walk motions before the surface stages existed, standard on rotate with 300 dynamics steps
-/// (112 s), high on rotate. Preview does not run the surface stages; a stage not listed weighs as little as the
+/// and the outline term (158 s), high on rotate. Preview does not run the surface stages; a stage not listed weighs as little as the
 /// least listed one.
 const STAGE_SHARES: [(&str, [f64; 3]); 8] = [
     // (stage, [preview, standard, high])
-    ("templates", [0.098, 0.0021, 0.0020]),
-    ("curves2d", [0.031, 0.0009, 0.0009]),
-    ("curves", [0.848, 0.024, 0.016]),
-    ("surface", [0.011, 0.108, 0.870]),
-    ("register", [0.011, 0.083, 0.109]),
+    ("templates", [0.098, 0.0015, 0.0020]),
+    ("curves2d", [0.031, 0.0007, 0.0009]),
+    ("curves", [0.848, 0.021, 0.016]),
+    ("surface", [0.011, 0.129, 0.870]),
+    ("register", [0.011, 0.077, 0.109]),
     // High: against surface's share, 64 s of dynamics (150 iterations, 12k vertices) to 80 s of surface in
     // one demo run, scaled to its iterations and twice the vertices; not measured under high.
-    ("dynamics", [0.011, 0.78, 0.50]),
-    ("pose", [0.012, 0.0041, 0.0004]),
+    ("dynamics", [0.011, 0.77, 0.50]),
+    ("pose", [0.012, 0.0032, 0.0004]),
     ("report", [0.011, 0.0014, 0.0016]),
 ];
 

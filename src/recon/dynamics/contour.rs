@@ -130,12 +130,7 @@ pub fn chamfer(points: &[[f32; 2]], targets: &[[f32; 2]]) -> (f32, Vec<[f32; 2]>
     if points.is_empty() || targets.is_empty() {
         return (0.0, gradient);
     }
-    let nearest = |p: [f32; 2], set: &[[f32; 2]]| {
-        set.iter()
-            .enumerate()
-            .map(|(k, q)| (k, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)))
-            .fold((0, f32::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
-    };
+    let (point_grid, target_grid) = (Buckets::new(points), Buckets::new(targets));
     let mut loss = 0.0;
     let mut pull = |k: usize, q: [f32; 2], d2: f32, weight: f32| {
         let (value, slope) = huber(d2);
@@ -143,17 +138,64 @@ pub fn chamfer(points: &[[f32; 2]], targets: &[[f32; 2]]) -> (f32, Vec<[f32; 2]>
         gradient[k][0] += weight * slope * 2.0 * (points[k][0] - q[0]);
         gradient[k][1] += weight * slope * 2.0 * (points[k][1] - q[1]);
     };
+    let flat = huber(f32::INFINITY).0;
+    let mut unreached = 0.0;
     let per_point = 1.0 / points.len() as f32;
     for (k, &p) in points.iter().enumerate() {
-        let (j, d2) = nearest(p, targets);
-        pull(k, targets[j], d2, per_point);
+        match target_grid.nearest(p, targets) {
+            Some((j, d2)) => pull(k, targets[j], d2, per_point),
+            None => unreached += per_point * flat,
+        }
     }
     let per_target = 1.0 / targets.len() as f32;
     for &q in targets {
-        let (k, d2) = nearest(q, points);
-        pull(k, q, d2, per_target);
+        match point_grid.nearest(q, points) {
+            Some((k, d2)) => pull(k, q, d2, per_target),
+            None => unreached += per_target * flat,
+        }
     }
-    (loss, gradient)
+    (loss + unreached, gradient)
+}
+
+/// Points binned in square cells as wide as the penalty's reach: a point's nearest neighbour that still
+/// pulls lies in its own cell or the eight around it, so nothing farther is searched.
+struct Buckets {
+    cells: std::collections::HashMap<(i32, i32), Vec<u32>>,
+}
+
+impl Buckets {
+    const SIDE: f32 = 3.0 * CONTOUR_HUBER_PX;
+
+    fn cell(p: [f32; 2]) -> (i32, i32) {
+        (
+            (p[0] / Self::SIDE).floor() as i32,
+            (p[1] / Self::SIDE).floor() as i32,
+        )
+    }
+
+    fn new(points: &[[f32; 2]]) -> Self {
+        let mut cells: std::collections::HashMap<(i32, i32), Vec<u32>> = Default::default();
+        for (k, &p) in points.iter().enumerate() {
+            cells.entry(Self::cell(p)).or_default().push(k as u32);
+        }
+        Self { cells }
+    }
+
+    /// The nearest of `points` (the binned ones) to `p` within the reach, and its squared distance.
+    fn nearest(&self, p: [f32; 2], points: &[[f32; 2]]) -> Option<(usize, f32)> {
+        let (cx, cy) = Self::cell(p);
+        let reach2 = Self::SIDE * Self::SIDE;
+        (cx - 1..=cx + 1)
+            .flat_map(|x| (cy - 1..=cy + 1).map(move |y| (x, y)))
+            .filter_map(|c| self.cells.get(&c))
+            .flatten()
+            .map(|&k| {
+                let q = points[k as usize];
+                (k as usize, (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+            })
+            .filter(|&(_, d2)| d2 <= reach2)
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+    }
 }
 
 /// The penalty of a squared residual and its derivative with respect to it: d² up to the Huber radius,
