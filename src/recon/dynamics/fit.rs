@@ -261,15 +261,10 @@ impl Rows {
 
 /// Per garment its mesh's unique edges, for the rigidity term.
 fn edges(mesh: &Mesh) -> Vec<[u32; 2]> {
-    let mut out: Vec<[u32; 2]> = mesh
-        .faces
-        .iter()
-        .flat_map(|f| [[f[0], f[1]], [f[1], f[2]], [f[2], f[0]]])
-        .map(|[a, b]| [a.min(b), a.max(b)])
-        .collect();
-    out.sort_unstable();
-    out.dedup();
-    out
+    edge_faces(&mesh.faces)
+        .into_iter()
+        .map(|(edge, _)| edge)
+        .collect()
 }
 
 /// Runs the loop. `iteration_done(i, loss)` is called after each iteration and cancels when it returns false.
