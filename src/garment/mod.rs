@@ -6,7 +6,7 @@ pub mod types;
 pub use types::{CurveName, GarmentType};
 pub mod template;
 
-pub use template::{Skin, Template, TemplateError, make_template};
+pub use template::{POSED_CLEARANCE, Skin, Template, TemplateError, make_template};
 pub mod weights;
 
 pub use weights::{GarmentWeights, Hanging, garment_weights, hang_top, hangs};

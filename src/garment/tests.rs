@@ -3,7 +3,7 @@ use std::sync::OnceLock;
 use super::*;
 use crate::body::{BodyModel, joint_index};
 use crate::geometry::PointGrid;
-use crate::geometry::mesh::{dot, sub, vertex_normals};
+use crate::geometry::mesh::{add, dot, scale, sub, vertex_normals};
 
 fn body() -> &'static BodyModel {
     static B: OnceLock<BodyModel> = OnceLock::new();
@@ -256,4 +256,80 @@ fn a_bottoms_waistband_lies_under_a_tops_hem() {
             );
         }
     }
+}
+
+/// Generalized winding number of `p` against a closed mesh (solid angles of its triangles over 4 pi):
+/// 1 inside, 0 outside, independent of any normal or nearest-vertex rule.
+fn winding_number(p: [f32; 3], vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> f64 {
+    let total: f64 = faces
+        .iter()
+        .map(|f| {
+            let [a, b, c] = f.map(|i| {
+                let v = vertices[i as usize];
+                [0, 1, 2].map(|k| v[k] as f64 - p[k] as f64)
+            });
+            let n = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            let d = |u: [f64; 3], v: [f64; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+            let cross = [
+                b[1] * c[2] - b[2] * c[1],
+                b[2] * c[0] - b[0] * c[2],
+                b[0] * c[1] - b[1] * c[0],
+            ];
+            let (la, lb, lc) = (n(a), n(b), n(c));
+            let denominator = la * lb * lc + d(a, b) * lc + d(b, c) * la + d(c, a) * lb;
+            2.0 * d(a, cross).atan2(denominator)
+        })
+        .sum();
+    total / (4.0 * std::f64::consts::PI)
+}
+
+/// A stepping leg swings through cloth that skinning leaves where it was: points a centimetre inside the
+/// posed thigh and shin end outside the skin, and points well clear of it do not move.
+#[test]
+fn posed_garments_are_pushed_out_of_the_posed_body() {
+    let b = body();
+    let shaped = b.shaped(&[0.0; 10]).unwrap();
+    let mut pose = [0.0f32; crate::body::POSE_LEN];
+    let (hip, knee) = (
+        joint_index("left_hip").unwrap(),
+        joint_index("left_knee").unwrap(),
+    );
+    pose[3 * hip] = -0.6;
+    pose[3 * knee] = 0.8;
+    let (_, skin, _) = b.joint_transforms(&shaped.joints, &pose, [0.0, 0.0, 2.0]);
+    let posed = skin.apply_all(&shaped.vertices, &b.weights);
+    let normals = vertex_normals(&posed, &b.faces);
+    assert!(winding_number([0.0, 0.0, 10.0], &posed, &b.faces).abs() < 1e-6);
+    let leg: Vec<usize> = (0..posed.len())
+        .filter(|&v| {
+            let w = &b.weights[v];
+            w[knee] > 0.9 || w[joint_index("left_ankle").unwrap()] > 0.9
+        })
+        .step_by(7)
+        .collect();
+    assert!(leg.len() > 20, "{} leg vertices", leg.len());
+    let inside: Vec<[f32; 3]> = leg
+        .iter()
+        .map(|&v| sub(posed[v], scale(normals[v], 0.01)))
+        .collect();
+    let clear: Vec<[f32; 3]> = leg
+        .iter()
+        .map(|&v| add(posed[v], scale(normals[v], 0.05)))
+        .collect();
+    let before = inside
+        .iter()
+        .filter(|&&p| winding_number(p, &posed, &b.faces) > 0.5)
+        .count();
+    assert!(
+        before * 10 >= leg.len() * 9,
+        "{before} of {} start inside",
+        leg.len()
+    );
+    let mut garments = vec![inside, clear.clone()];
+    Skin::push_garments_out(&posed, &b.faces, &mut garments, POSED_CLEARANCE);
+    for (k, p) in garments[0].iter().enumerate() {
+        let w = winding_number(*p, &posed, &b.faces);
+        assert!(w.abs() < 0.1, "point {k} still inside (winding {w})");
+    }
+    assert_eq!(garments[1], clear);
 }

@@ -17,6 +17,7 @@ use super::field::{FieldConfig, Motion, MotionWeights, dct_basis};
 use super::kinematics::{Skeleton, skin};
 use crate::body::{BodyModel, NUM_JOINTS, POSE_LEN, ShapedBody, WeightSource};
 use crate::camera::Camera;
+use crate::garment::{POSED_CLEARANCE, Skin};
 use crate::geometry::Mesh;
 use crate::metrics::SplitMix64;
 use crate::recon::surface::consistency::Views;
@@ -195,7 +196,8 @@ impl Scene<'_> {
 }
 
 /// Frame `t` under `motions`: each garment's canonical mesh displaced by its offsets, weighted at the
-/// displaced point and skinned with the frame's refined parameters; and the body skinned with them.
+/// displaced point, skinned with the frame's refined parameters and kept outside the body; and the body
+/// skinned with them.
 pub fn pose_moved(
     body: &BodyModel,
     shaped: &ShapedBody,
@@ -205,7 +207,7 @@ pub fn pose_moved(
 ) -> (Vec<Vec<[f32; 3]>>, Vec<[f32; 3]>) {
     let (pose, trans) = &motions.poses[t];
     let (_, skin, _) = body.joint_transforms(&shaped.joints, pose, *trans);
-    let posed = garments
+    let mut posed = garments
         .iter()
         .zip(&motions.offsets)
         .map(|((mesh, weights), offsets)| {
@@ -218,8 +220,10 @@ pub fn pose_moved(
                 })
                 .collect()
         })
-        .collect();
-    (posed, skin.apply_all(&shaped.vertices, &body.weights))
+        .collect::<Vec<_>>();
+    let posed_body = skin.apply_all(&shaped.vertices, &body.weights);
+    Skin::push_garments_out(&posed_body, &body.faces, &mut posed, POSED_CLEARANCE);
+    (posed, posed_body)
 }
 
 fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {

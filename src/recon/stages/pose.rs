@@ -1,6 +1,7 @@
 //! Stage `pose`: every garment (and the body, for the report's occlusion) skinned to each frame's SMPL
 //! parameters, displaced first by the frame's non-rigid offsets and posed with the refined parameters when
-//! the dynamics stage ran; each fitted feature curve is read off the posed meshes, at their boundary loops.
+//! the dynamics stage ran, then moved out of the posed body where skinning left them inside it; each fitted
+//! feature curve is read off the posed meshes, at their boundary loops.
 //! Each garment's vertex colours are then sampled from the frames it is seen in (`recon::colours`).
 
 use rayon::prelude::*;
@@ -20,7 +21,7 @@ use crate::body::WeightSource;
 use crate::body::{BodyModel, NUM_JOINTS, ShapedBody};
 use crate::capture::{Capture, Frame};
 use crate::export::{GarmentTrack, Sequence};
-use crate::garment::{GarmentWeights, Hanging, Template};
+use crate::garment::{GarmentWeights, Hanging, POSED_CLEARANCE, Skin, Template};
 use crate::geometry::Mesh;
 
 pub struct Pose;
@@ -40,7 +41,8 @@ const CHUNK: usize = 16;
 /// The part of the stage's progress that posing takes; sampling the colours takes the rest.
 const POSING_SHARE: f64 = 0.5;
 
-/// Garments (with their skinning weights) and the body skinned to one frame's SMPL parameters.
+/// Garments (with their skinning weights, kept outside the body) and the body skinned to one frame's SMPL
+/// parameters.
 pub fn pose_frame(
     body: &BodyModel,
     shaped: &ShapedBody,
@@ -49,12 +51,14 @@ pub fn pose_frame(
     frame: &Frame,
 ) -> (Vec<Positions>, Positions) {
     let (_, skin, _) = body.joint_transforms(&shaped.joints, &frame.pose, frame.trans);
-    let garments = templates
+    let mut garments: Vec<Positions> = templates
         .iter()
         .zip(weights)
         .map(|(t, w)| skin.apply_all(&t.mesh.vertices, w))
         .collect();
-    (garments, skin.apply_all(&shaped.vertices, &body.weights))
+    let posed_body = skin.apply_all(&shaped.vertices, &body.weights);
+    Skin::push_garments_out(&posed_body, &body.faces, &mut garments, POSED_CLEARANCE);
+    (garments, posed_body)
 }
 
 /// Each garment's skinning weights as a function of the canonical point (the field, leaning to the pelvis
