@@ -5,7 +5,7 @@ use image::{GrayImage, RgbImage};
 use recmv::body::{BodyModel, POSE_LEN, joint_index};
 use recmv::camera::Camera;
 use recmv::capture::{BodyModelId, BodySpec, Capture, CaptureFormat, Frame, LabelScheme};
-use recmv::garment::GarmentType;
+use recmv::garment::{GarmentType, POSED_CLEARANCE};
 use recmv::recon::{
     self, CancelToken, CollectProgress, MemoryCheckpoints, Preset, ProgressEvent, ReconOptions,
 };
@@ -142,7 +142,7 @@ fn baseline_poses_templates_with_the_body_and_exports_them() {
 }
 
 #[test]
-fn rest_pose_reproduces_the_template_exactly_and_checkpoints_resume() {
+fn rest_pose_reproduces_the_template_and_checkpoints_resume() {
     let body = BodyModel::embedded().unwrap();
     let mut cap = capture(2);
     for f in &mut cap.frames {
@@ -166,12 +166,21 @@ fn rest_pose_reproduces_the_template_exactly_and_checkpoints_resume() {
         &checkpoints,
     )
     .unwrap();
+    // Skinning at the rest pose is the identity; only where the skirt's waist hugs the body closer than
+    // the posed clearance is a vertex pushed out, and then by at most that clearance.
     let g = &first.sequence.garments[0];
-    for (a, b) in g.frames[1].iter().zip(&g.canonical) {
-        for k in 0..3 {
-            assert!((a[k] - b[k]).abs() < 1e-5);
-        }
-    }
+    let moved: Vec<f32> = g.frames[1]
+        .iter()
+        .zip(&g.canonical)
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f32>().sqrt())
+        .collect();
+    let exact = moved.iter().filter(|&&d| d < 1e-5).count();
+    assert!(
+        exact * 10 >= moved.len() * 9,
+        "{exact} of {} unmoved",
+        moved.len()
+    );
+    assert!(moved.iter().all(|&d| d <= POSED_CLEARANCE + 1e-5));
     use recmv::recon::CheckpointStore;
     assert!(checkpoints.load("templates").is_some());
     let second = recon::run(

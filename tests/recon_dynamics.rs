@@ -6,7 +6,7 @@ use recmv::body::{BodyModel, SkinningField, skinning};
 use recmv::garment::{GarmentType, GarmentWeights, Template};
 use recmv::geometry::Mesh;
 use recmv::recon::dynamics::{DynamicsOptions, GarmentInput, Motions, Scene, optimize};
-use recmv::recon::surface::views::{CaptureViews, body_targets};
+use recmv::recon::surface::views::{CaptureViews, body_targets, working_images};
 use recmv::synth::{Motion, Synth, SynthOptions, generate};
 
 use burn::prelude::Device;
@@ -81,6 +81,7 @@ fn fit(
         }],
         curves: Vec::new(),
         body_targets: body_targets(&synth.capture, &frames, &[template.garment_type], SIDE),
+        images: working_images(&synth.capture, &frames, SIDE),
     };
     optimize(&scene, options, &Device::flex().autodiff(), |_, _| true).unwrap()
 }

@@ -271,6 +271,17 @@ impl Camera {
         (self.pixel_of(c), c[2] as f32)
     }
 
+    /// Rows d(u)/d(x_world) and d(v)/d(x_world) of the pinhole projection at `p_world`.
+    pub fn pixel_jacobian(&self, p_world: [f32; 3]) -> [[f32; 3]; 2] {
+        let c = self.cam_coords_of_f32(p_world);
+        let z = c[2].max(1e-6);
+        let du = [self.fx / z, 0.0, -self.fx * c[0] / (z * z)];
+        let dv = [0.0, self.fy / z, -self.fy * c[1] / (z * z)];
+        let r = &self.rotation;
+        let row = |d: [f64; 3]| std::array::from_fn(|j| (0..3).map(|i| d[i] * r[i][j]).sum::<f64>() as f32);
+        [row(du), row(dv)]
+    }
+
     /// `project_with_depth` as one screen-space point [u, v, depth], the rasterizer's input.
     pub fn screen(&self, p_world: [f32; 3]) -> [f32; 3] {
         let ([u, v], z) = self.project_with_depth(p_world);
@@ -585,6 +596,29 @@ mod tests {
         let c = cam.center_world();
         assert!(cam.depth(c).abs() < 1e-5);
         assert_eq!(cam.project(c), None);
+    }
+
+    #[test]
+    fn pixel_jacobian_matches_central_differences_of_the_projection() {
+        let cam = rotated_camera();
+        for p in [[0.1f64, -0.2, 0.3], [-0.4, 0.5, -0.2], [0.0, 0.0, 0.0]] {
+            let jac = cam.pixel_jacobian(p.map(|x| x as f32));
+            let h = 1e-6;
+            for c in 0..3 {
+                let (mut lo, mut hi) = (p, p);
+                lo[c] -= h;
+                hi[c] += h;
+                let (a, b) = (cam.project_f64(lo).unwrap(), cam.project_f64(hi).unwrap());
+                for k in 0..2 {
+                    let fd = (b[k] - a[k]) / (2.0 * h);
+                    assert!(
+                        (jac[k][c] as f64 - fd).abs() < 1e-3 * fd.abs().max(1.0),
+                        "{k} {c}: {} vs {fd}",
+                        jac[k][c]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

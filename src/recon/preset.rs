@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::curves::fit::FitOptions;
 use super::dynamics::DynamicsOptions;
+use super::dynamics::photometric::PhotometricOptions;
 use super::surface::SurfaceOptions;
 use super::surface::consistency::ConsistencyOptions;
 use super::surface::igr::IgrOptions;
@@ -91,6 +92,10 @@ impl Preset {
         };
         Some(DynamicsOptions {
             iterations,
+            photometric: PhotometricOptions {
+                weight: PHOTOMETRIC_WEIGHT,
+                ..PhotometricOptions::default()
+            },
             ..DynamicsOptions::default()
         })
     }
@@ -118,6 +123,16 @@ impl std::str::FromStr for Preset {
         }
     }
 }
+
+/// Weight of the dynamics loop's photometric term under `standard` and `high`, chosen on a walking dress
+/// (seed 3, noise 0, 60 frames, 512 px): CD 0.850 cm without it, 0.843 / 0.753 / 0.752 / 0.881 at
+/// 10 / 100 / 300 / 1000. At 100 on the other tuning captures, CD without -> with: top and pants rotating
+/// (seed 3) 0.283 / 0.327 -> 0.222 / 0.214 at noise 0 and 0.542 / 0.611 -> 0.554 / 0.628 at noise 1; top and
+/// skirt walking (seed 5) 0.558 / 0.820 -> 0.456 / 0.873 and 0.840 / 1.056 -> 0.852 / 1.036. On the twelve
+/// seed-7 captures of `scripts/fidelity-table.sh`, held out, 17 of 20 garments improved (top walking at
+/// noise 0: 1.020 -> 0.762) and 3 got worse by at most 0.04 (dress walking at noise 1: 1.134 -> 1.172);
+/// `recmv demo`'s dynamics stage took 85 s instead of 75.
+const PHOTOMETRIC_WEIGHT: f32 = 100.0;
 
 /// Each stage's share of a run's wall time, per preset, measured with `recmv demo --preset P` (60 frames at
 /// 512x512, 2 threads, the release build) from report.json's stage timings: preview as the mean of the

@@ -15,6 +15,7 @@ use rayon::prelude::*;
 use super::contour::{Layers, chamfer, edge_faces, rim_vertices, undilate};
 use super::field::{FieldConfig, Motion, MotionWeights, dct_basis};
 use super::kinematics::{Skeleton, skin};
+use super::photometric::{Appearance, Image, PhotometricOptions, PosedGarment};
 use crate::body::{BodyModel, NUM_JOINTS, POSE_LEN, ShapedBody, WeightSource};
 use crate::camera::Camera;
 use crate::garment::{POSED_CLEARANCE, Skin};
@@ -66,6 +67,8 @@ pub struct DynamicsOptions {
     /// s3 1.058 (motion dropped by the IoU check) / 0.901 / 0.879 / 0.849 cm; top and skirt walk s5 0.602
     /// and 0.905 / 0.575 and 0.848 / 0.567 and 0.826 / 0.654 and 0.833: past 0.15 the top gets worse.
     pub contour_weight: f32,
+    /// The colour residual of the garments' visible vertices (`photometric`); weight 0 leaves it out.
+    pub photometric: PhotometricOptions,
     /// Refine poses and translations (else only the deformation field moves). Off in the presets: on a
     /// top and pants (rotate, seed 3, 20 frames, 256 px) it moved exact poses (noise 0) by 0.28 degrees
     /// mean over the joints at the same CD, and took jittered ones (noise 1) from 1.40 to 1.66 degrees from
@@ -105,6 +108,7 @@ impl Default for DynamicsOptions {
             body_weight: 1.0,
             curve_weight: 2e-3,
             contour_weight: 0.15,
+            photometric: PhotometricOptions::default(),
             refine_pose: false,
             seed: 11,
         }
@@ -143,6 +147,8 @@ pub struct Scene<'a> {
     pub curves: Vec<Vec<Vec<[f32; 2]>>>,
     /// Per frame the body's silhouette target at the working size (empty: no body term).
     pub body_targets: Vec<Vec<bool>>,
+    /// Per frame its colours at the working size, 0..1 as stored (empty: no photometric term).
+    pub images: Vec<Vec<[f32; 3]>>,
 }
 
 /// The loop's result: refined poses, and per garment and frame each canonical vertex's offset.
@@ -388,6 +394,8 @@ struct LoopContext<'a> {
     captured_trans: Tensor<2>,
     /// DCT rows above the smooth band, `[high, frames]`.
     high_band: Option<Tensor<2>>,
+    /// What the photometric term compares against, re-estimated every frame it sees.
+    appearance: std::sync::Mutex<Appearance>,
 }
 
 impl<'a> LoopContext<'a> {
@@ -420,6 +428,13 @@ impl<'a> LoopContext<'a> {
             captured_pose: tensor2(poses, [frames, POSE_LEN], device),
             captured_trans: tensor2(trans, [frames, 3], device),
             high_band,
+            appearance: std::sync::Mutex::new(Appearance::new(
+                &scene
+                    .garments
+                    .iter()
+                    .map(|g| g.mesh.vertices.len())
+                    .collect::<Vec<_>>(),
+            )),
         }
     }
 
@@ -489,7 +504,7 @@ impl<'a> LoopContext<'a> {
                 moved.push(weights);
             }
             let body = skin_t.apply_all(&self.scene.shaped.vertices, &self.scene.body.weights);
-            let (losses, gradients, body_gradient) = self.image_gradients(t, &worlds, &body)?;
+            let (losses, gradients, body_gradient) = self.image_gradients(t, &worlds, &body, rng)?;
             mask_loss += losses / batch.len() as f64;
             let skin_b = transforms.clone().narrow(0, b, 1).reshape([NUM_JOINTS, 12]);
             if self.options.refine_pose {
@@ -720,6 +735,7 @@ impl<'a> LoopContext<'a> {
         t: usize,
         worlds: &[Vec<[f32; 3]>],
         body: &[[f32; 3]],
+        rng: &mut SplitMix64,
     ) -> Result<FrameGradients, DynamicsError> {
         let views = self.scene.views;
         let (width, height) = views.size();
@@ -781,6 +797,14 @@ impl<'a> LoopContext<'a> {
             let mut gradient = mask.gradient;
             self.add_curve_gradients(t, g, world, &all, camera, &mut gradient);
             self.add_contour_gradients((g, world), (&depths, &labels), camera, &mut gradient);
+            let posed = PosedGarment {
+                garment: g,
+                world,
+                faces: faces[g],
+                depth: &all,
+                label: &labels[g],
+            };
+            self.add_photometric_gradients(t, &posed, rng, &mut gradient);
             gradients.push(gradient);
         }
         let body_gradient = match self.scene.body_targets.get(t).filter(|b| !b.is_empty()) {
@@ -802,6 +826,28 @@ impl<'a> LoopContext<'a> {
             _ => Vec::new(),
         };
         Ok((loss, gradients, body_gradient))
+    }
+
+    /// The colour residual of one garment in frame `t`, its gradient added to `gradient`.
+    fn add_photometric_gradients(
+        &self,
+        t: usize,
+        posed: &PosedGarment,
+        rng: &mut SplitMix64,
+        gradient: &mut [[f32; 3]],
+    ) {
+        let options = &self.options.photometric;
+        let Some(rgb) = self.scene.images.get(t).filter(|_| options.weight > 0.0) else {
+            return;
+        };
+        let (width, height) = self.scene.views.size();
+        if rgb.len() != width * height {
+            return;
+        }
+        let image = Image { width, height, rgb };
+        let camera = self.scene.views.camera(t);
+        let mut appearance = self.appearance.lock().unwrap_or_else(|e| e.into_inner());
+        appearance.frame(posed, (&image, camera), options, rng, gradient);
     }
 
     /// The outline Chamfer of garment `g` (its vertices `world`) against its label, its gradient added
@@ -859,7 +905,7 @@ impl<'a> LoopContext<'a> {
         let (_, guv) = chamfer(&points, &layers.target_points());
         let weight = self.options.contour_weight;
         for ((v, _), d) in on_outline.iter().zip(guv) {
-            let jac = projection_jacobian(camera, world[*v]);
+            let jac = camera.pixel_jacobian(world[*v]);
             let gw = &mut gradient[*v];
             for c in 0..3 {
                 gw[c] += weight * (jac[0][c] * d[0] + jac[1][c] * d[1]);
@@ -901,7 +947,7 @@ impl<'a> LoopContext<'a> {
                         return None;
                     }
                     let front = depth[py as usize * width + px as usize];
-                    (z <= front + CURVE_DEPTH_TOLERANCE).then(|| (v, [u, w], projection_jacobian(camera, p)))
+                    (z <= front + CURVE_DEPTH_TOLERANCE).then(|| (v, [u, w], camera.pixel_jacobian(p)))
                 })
                 .collect();
             if visible.is_empty() {
@@ -955,16 +1001,4 @@ fn huber_slope(d2: f32) -> f32 {
     } else {
         CURVE_HUBER_PX / d
     }
-}
-
-/// Rows d(u)/d(x_world) and d(v)/d(x_world) of the pinhole projection at `p`.
-fn projection_jacobian(camera: &Camera, p: [f32; 3]) -> [[f32; 3]; 2] {
-    let r = camera.rotation;
-    let c: [f64; 3] =
-        std::array::from_fn(|i| (0..3).map(|j| r[i][j] * p[j] as f64).sum::<f64>() + camera.translation[i]);
-    let z = c[2].max(1e-6);
-    let du = [camera.fx / z, 0.0, -camera.fx * c[0] / (z * z)];
-    let dv = [0.0, camera.fy / z, -camera.fy * c[1] / (z * z)];
-    let row = |d: [f64; 3]| std::array::from_fn(|j| (0..3).map(|i| d[i] * r[i][j]).sum::<f64>() as f32);
-    [row(du), row(dv)]
 }

@@ -5,6 +5,7 @@ pub mod contour;
 pub mod field;
 pub mod fit;
 pub mod kinematics;
+pub mod photometric;
 
 pub use field::MotionWeights;
 pub use fit::{DynamicsError, DynamicsOptions, GarmentInput, Motions, Scene, evaluate, optimize};

@@ -15,7 +15,7 @@ use super::super::dynamics::{
 use super::super::pipeline::ReconError;
 use super::super::report::{GarmentView, frame_ious};
 use super::super::runner::{Stage, StageCx, StageInfo};
-use super::super::surface::views::{CaptureViews, body_targets};
+use super::super::surface::views::{CaptureViews, body_targets, working_images};
 use super::curves::IOU_SLACK;
 use super::curves2d::Observed;
 use super::pose::weight_sources;
@@ -119,6 +119,11 @@ impl Stage for Dynamics {
                 .collect(),
             curves,
             body_targets: body_targets(capture, &frames, &prepared.garments, surface.working_side),
+            images: if options.photometric.weight > 0.0 {
+                working_images(capture, &frames, surface.working_side)
+            } else {
+                Vec::new()
+            },
         };
         let iterations = options.iterations.max(1) as f64;
         let device = Device::flex().autodiff();

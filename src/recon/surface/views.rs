@@ -148,6 +148,35 @@ pub fn body_targets(
         .collect()
 }
 
+/// Per frame its colours at the working size (each pixel the mean of its block, 0..1 as stored).
+pub fn working_images(capture: &Capture, frames: &[usize], working_side: usize) -> Vec<Vec<[f32; 3]>> {
+    let f = factor(capture.image_size, working_side);
+    let width = capture.image_size[0] as usize;
+    frames
+        .iter()
+        .filter_map(|&k| capture.frames.get(k))
+        .map(|frame| {
+            let (w, h) = (width / f, capture.image_size[1] as usize / f);
+            let rgb = frame.image.as_raw();
+            let scale = 1.0 / (255.0 * (f * f) as f32);
+            (0..w * h)
+                .into_par_iter()
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let mut sum = [0.0f32; 3];
+                    for k in 0..f * f {
+                        let p = 3 * ((y * f + k / f) * width + x * f + k % f);
+                        for c in 0..3 {
+                            sum[c] += rgb.get(p + c).copied().unwrap_or(0) as f32;
+                        }
+                    }
+                    sum.map(|s| s * scale)
+                })
+                .collect()
+        })
+        .collect()
+}
+
 impl Views for CaptureViews {
     fn count(&self) -> usize {
         self.skins.len()
