@@ -9,6 +9,9 @@ use rayon::prelude::*;
 
 use super::Mesh;
 
+/// Vertices per partial sum of the conjugate-gradient dot products.
+const DOT_CHUNK: usize = 1024;
+
 /// Options for a handle deformation.
 #[derive(Debug, Clone, Copy)]
 pub struct HandleOptions {
@@ -148,11 +151,20 @@ pub fn deform_with_handles(mesh: &Mesh, handles: &[(u32, [f32; 3])], options: &H
         .map(|(b, a)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
         .collect();
     let mut p = r.clone();
+    // Summed over fixed chunks, then in chunk order: the same bits whatever the threads' timing (a
+    // reduction tree that follows work stealing moved the aligned templates, and all later stages, run to run).
     let dot3 = |a: &[[f64; 3]], b: &[[f64; 3]]| -> [f64; 3] {
-        a.par_iter()
-            .zip(b)
-            .map(|(x, y)| [x[0] * y[0], x[1] * y[1], x[2] * y[2]])
-            .reduce(|| [0.0; 3], |a, b| [a[0] + b[0], a[1] + b[1], a[2] + b[2]])
+        let add = |s: [f64; 3], d: [f64; 3]| [s[0] + d[0], s[1] + d[1], s[2] + d[2]];
+        a.par_chunks(DOT_CHUNK)
+            .zip(b.par_chunks(DOT_CHUNK))
+            .map(|(a, b)| {
+                a.iter().zip(b).fold([0.0; 3], |s, (x, y)| {
+                    add(s, [x[0] * y[0], x[1] * y[1], x[2] * y[2]])
+                })
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold([0.0; 3], add)
     };
     let rhs_norm = dot3(&rhs, &rhs).map(|v| v.sqrt().max(1e-300));
     let small = |rr: &[f64; 3]| (0..3).all(|k| rr[k].sqrt() <= options.tolerance * rhs_norm[k]);
@@ -206,6 +218,36 @@ mod tests {
 
     fn grid(n: usize) -> Mesh {
         crate::geometry::mesh::unit_grid(n)
+    }
+
+    /// A solve over several thousand vertices (several dot-product chunks) gives the same bits on one
+    /// thread and on three: the pipeline's later stages amplify any difference.
+    #[test]
+    fn the_solve_is_bit_identical_on_any_number_of_threads() {
+        let m = grid(70);
+        let handles: Vec<(u32, [f32; 3])> = m
+            .vertices
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p[0] == 0.0 || p[0] == 1.0)
+            .map(|(i, p)| {
+                (
+                    i as u32,
+                    [p[0], p[1], if p[0] == 1.0 { 0.3 + 0.1 * p[1] } else { 0.0 }],
+                )
+            })
+            .collect();
+        let solve = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| deform_with_handles(&m, &handles, &HandleOptions::default()))
+        };
+        let (one, three) = (solve(1), solve(3));
+        assert!(m.vertices.len() > 4 * DOT_CHUNK);
+        assert_eq!(one.solve.iterations, three.solve.iterations);
+        assert!(one.vertices == three.vertices, "the solves differ");
     }
 
     #[test]

@@ -461,12 +461,19 @@ impl Match {
 
 /// How many vertices are matched, and their mean residual after the solve.
 fn mean_residual(positions: &[[f32; 3]], matches: &[Option<Match>], eta: f32) -> (usize, f64) {
+    // Fixed chunks summed in order, as `dot_all`.
     let (count, total) = positions
-        .par_iter()
-        .zip(matches)
-        .filter_map(|(p, m)| m.map(|m| m.residual(*p, eta)))
-        .fold(|| (0usize, 0.0), |(c, s), d| (c + 1, s + d))
-        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        .par_chunks(SUM_CHUNK)
+        .zip(matches.par_chunks(SUM_CHUNK))
+        .map(|(p, m)| {
+            p.iter()
+                .zip(m)
+                .filter_map(|(p, m)| m.map(|m| m.residual(*p, eta)))
+                .fold((0usize, 0.0), |(c, s), d| (c + 1, s + d))
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold((0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
     (count, if count > 0 { total / count as f64 } else { 0.0 })
 }
 
@@ -592,10 +599,22 @@ impl System {
     }
 }
 
+/// Vertices per partial sum of the solver's reductions.
+const SUM_CHUNK: usize = 1024;
+
+/// Summed over fixed chunks, then in chunk order: the same bits whatever the threads' timing, so one
+/// capture registers the same way every run.
 fn dot_all(a: &[Affine], b: &[Affine]) -> f64 {
-    a.par_iter()
-        .zip(b)
-        .map(|(x, y)| (0..12).map(|k| x[k] * y[k]).sum::<f64>())
+    a.par_chunks(SUM_CHUNK)
+        .zip(b.par_chunks(SUM_CHUNK))
+        .map(|(a, b)| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (0..12).map(|k| x[k] * y[k]).sum::<f64>())
+                .sum::<f64>()
+        })
+        .collect::<Vec<f64>>()
+        .iter()
         .sum()
 }
 
