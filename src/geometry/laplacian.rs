@@ -8,9 +8,7 @@
 use rayon::prelude::*;
 
 use super::Mesh;
-
-/// Vertices per partial sum of the conjugate-gradient dot products.
-const DOT_CHUNK: usize = 1024;
+use super::sums::ordered_sum;
 
 /// Options for a handle deformation.
 #[derive(Debug, Clone, Copy)]
@@ -151,20 +149,20 @@ pub fn deform_with_handles(mesh: &Mesh, handles: &[(u32, [f32; 3])], options: &H
         .map(|(b, a)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
         .collect();
     let mut p = r.clone();
-    // Summed over fixed chunks, then in chunk order: the same bits whatever the threads' timing (a
-    // reduction tree that follows work stealing moved the aligned templates, and all later stages, run to run).
+    // In fixed chunks and order (`sums`): a reduction tree that followed work stealing moved the aligned
+    // templates, and all later stages, run to run.
     let dot3 = |a: &[[f64; 3]], b: &[[f64; 3]]| -> [f64; 3] {
         let add = |s: [f64; 3], d: [f64; 3]| [s[0] + d[0], s[1] + d[1], s[2] + d[2]];
-        a.par_chunks(DOT_CHUNK)
-            .zip(b.par_chunks(DOT_CHUNK))
-            .map(|(a, b)| {
-                a.iter().zip(b).fold([0.0; 3], |s, (x, y)| {
+        ordered_sum(
+            a.len(),
+            [0.0; 3],
+            |r| {
+                a[r.clone()].iter().zip(&b[r]).fold([0.0; 3], |s, (x, y)| {
                     add(s, [x[0] * y[0], x[1] * y[1], x[2] * y[2]])
                 })
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold([0.0; 3], add)
+            },
+            add,
+        )
     };
     let rhs_norm = dot3(&rhs, &rhs).map(|v| v.sqrt().max(1e-300));
     let small = |rr: &[f64; 3]| (0..3).all(|k| rr[k].sqrt() <= options.tolerance * rhs_norm[k]);
@@ -245,7 +243,7 @@ mod tests {
             pool.install(|| deform_with_handles(&m, &handles, &HandleOptions::default()))
         };
         let (one, three) = (solve(1), solve(3));
-        assert!(m.vertices.len() > 4 * DOT_CHUNK);
+        assert!(m.vertices.len() > 4 * super::super::sums::CHUNK);
         assert_eq!(one.solve.iterations, three.solve.iterations);
         assert!(one.vertices == three.vertices, "the solves differ");
     }

@@ -10,6 +10,7 @@ pub mod nearest;
 pub mod nricp;
 pub mod shapes;
 pub mod subdivide;
+pub mod sums;
 
 pub use mesh::{Mesh, MeshError};
 pub use nearest::PointGrid;

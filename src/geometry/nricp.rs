@@ -35,6 +35,7 @@ use rayon::prelude::*;
 
 use super::laplacian::neighbours;
 use super::mesh::{dot, norm, normalize, sub, vertex_normals};
+use super::sums::ordered_sum;
 use super::{Mesh, MeshError, PointGrid};
 
 /// Points of the surface to register onto, with outward normals and whether each may be matched (only
@@ -461,19 +462,18 @@ impl Match {
 
 /// How many vertices are matched, and their mean residual after the solve.
 fn mean_residual(positions: &[[f32; 3]], matches: &[Option<Match>], eta: f32) -> (usize, f64) {
-    // Fixed chunks summed in order, as `dot_all`.
-    let (count, total) = positions
-        .par_chunks(SUM_CHUNK)
-        .zip(matches.par_chunks(SUM_CHUNK))
-        .map(|(p, m)| {
-            p.iter()
-                .zip(m)
+    let (count, total) = ordered_sum(
+        positions.len(),
+        (0usize, 0.0),
+        |r| {
+            positions[r.clone()]
+                .iter()
+                .zip(&matches[r])
                 .filter_map(|(p, m)| m.map(|m| m.residual(*p, eta)))
                 .fold((0usize, 0.0), |(c, s), d| (c + 1, s + d))
-        })
-        .collect::<Vec<_>>()
-        .into_iter()
-        .fold((0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        },
+        |a, b| (a.0 + b.0, a.1 + b.1),
+    );
     (count, if count > 0 { total / count as f64 } else { 0.0 })
 }
 
@@ -599,23 +599,20 @@ impl System {
     }
 }
 
-/// Vertices per partial sum of the solver's reductions.
-const SUM_CHUNK: usize = 1024;
-
-/// Summed over fixed chunks, then in chunk order: the same bits whatever the threads' timing, so one
-/// capture registers the same way every run.
+/// In fixed chunks and order (`sums`), so one capture registers the same way every run.
 fn dot_all(a: &[Affine], b: &[Affine]) -> f64 {
-    a.par_chunks(SUM_CHUNK)
-        .zip(b.par_chunks(SUM_CHUNK))
-        .map(|(a, b)| {
-            a.iter()
-                .zip(b)
+    ordered_sum(
+        a.len(),
+        0.0,
+        |r| {
+            a[r.clone()]
+                .iter()
+                .zip(&b[r])
                 .map(|(x, y)| (0..12).map(|k| x[k] * y[k]).sum::<f64>())
                 .sum::<f64>()
-        })
-        .collect::<Vec<f64>>()
-        .iter()
-        .sum()
+        },
+        |s, d| s + d,
+    )
 }
 
 /// Block-Jacobi preconditioned conjugate gradients from the caller's `x` (the previous affines).
