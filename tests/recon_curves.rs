@@ -1,6 +1,6 @@
 //! The full pipeline on small synthetic captures: curves are extracted and fitted, templates aligned, a
 //! re-run resumes from the curve stage's checkpoint, a wrong curve is held by the job's mask check, and
-//! the curves written are the meshes' boundaries in every frame.
+//! the curves written are the meshes' boundaries in every frame, however the garments were listed.
 
 use recmv::body::BodyModel;
 use recmv::garment::{CurveName, GarmentType};
@@ -214,20 +214,25 @@ fn farthest_from(points: &[[f32; 3]], curve: &[[f32; 3]]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// One run of the pipeline without checkpoints to resume from.
+fn run_afresh(body: &BodyModel, synth: &Synth, options: &ReconOptions) -> recon::ReconResult {
+    recon::run(
+        &synth.capture,
+        body,
+        options,
+        &CollectProgress::default(),
+        &CancelToken::new(),
+        &MemoryCheckpoints::default(),
+    )
+    .unwrap()
+}
+
 /// Runs the pipeline on `garments` in `motion`, writes its artifacts and checks that every boundary loop
 /// of every garment mesh, canonical and in each frame, lies on one curve of that garment in curves.json
 /// (within 1 mm), and that each written curve is one of those loops.
 fn written_curves_lie_on_the_mesh_boundaries(garments: Vec<GarmentType>, motion: Motion) {
     let (body, synth, options) = capture_of(garments, motion, 8);
-    let result = recon::run(
-        &synth.capture,
-        &body,
-        &options,
-        &CollectProgress::default(),
-        &CancelToken::new(),
-        &MemoryCheckpoints::default(),
-    )
-    .unwrap();
+    let result = run_afresh(&body, &synth, &options);
     assert!(!result.curves.is_empty());
     // Every alignment solve converged (the report says how each went).
     for g in &result.report.garments {
@@ -298,4 +303,33 @@ fn pant_hems_are_written_where_the_pants_end() {
         vec![GarmentType::LongSleeveUpper, GarmentType::LongPants],
         Motion::Walk,
     );
+}
+
+/// However the garments are listed, the stages get them upper before bottom (their results depend on
+/// the order on some captures), so the same capture and outfit give the same result.
+#[test]
+fn garments_listed_in_any_order_give_the_same_result() {
+    let (body, synth, options) = small_capture();
+    let run = |garments: Vec<GarmentType>| {
+        let options = ReconOptions {
+            garments,
+            ..options.clone()
+        };
+        run_afresh(&body, &synth, &options)
+    };
+    let listed = run(vec![GarmentType::LongSleeveUpper, GarmentType::LongPants]);
+    let reversed = run(vec![GarmentType::LongPants, GarmentType::LongSleeveUpper]);
+    let order: Vec<GarmentType> = reversed
+        .sequence
+        .garments
+        .iter()
+        .map(|g| g.garment_type)
+        .collect();
+    assert_eq!(order, [GarmentType::LongSleeveUpper, GarmentType::LongPants]);
+    assert!(
+        listed.templates == reversed.templates,
+        "the aligned templates differ"
+    );
+    assert!(listed.sequence == reversed.sequence, "the posed meshes differ");
+    assert!(listed.curves == reversed.curves, "the curves differ");
 }

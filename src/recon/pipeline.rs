@@ -225,12 +225,15 @@ fn outfit(
     options: &ReconOptions,
     progress: &dyn ProgressSink,
 ) -> Result<Vec<GarmentType>, ReconError> {
-    let garments = if options.garments.is_empty() {
+    let mut garments = if options.garments.is_empty() {
         capture.garments.clone()
     } else {
         options.garments.clone()
     };
     check_outfit(&garments)?;
+    // The stages' results depend on the garments' order (a top and pants rotating, seed 3, noise 1: with
+    // the pants listed first the curve stage held other curves), so they always get upper before bottom.
+    garments.sort_by_key(|g| (g.is_bottom(), *g));
     if capture.body.model != BodyModelId::OpenBodyV1 && body.name.contains("embedded") {
         progress.report(ProgressEvent::Warning {
             message: format!(

@@ -13,6 +13,7 @@ use serde::Serialize;
 use super::model::{Curve3d, Rigid, a3, v3};
 use crate::body::{SkinningTransforms, WeightSource};
 use crate::camera::Camera;
+use crate::garment::{CurveName, hangs};
 use crate::geometry::PointGrid;
 
 /// One keyframe's view of one curve: what the camera saw, and which of the curve's points it could see.
@@ -342,8 +343,23 @@ pub fn fit_rigid(
         }
         adam.step(&mut params, &grad, &lr);
         params[0] = params[0].clamp(0.5, 2.0);
+        if hangs_level(curve) {
+            let n = v3(curve.normal);
+            let about_normal = n * v3([params[1], params[2], params[3]]).dot(&n);
+            params[1..4].copy_from_slice(&[about_normal.x, about_normal.y, about_normal.z]);
+        }
     }
     (best.1, best.2)
+}
+
+/// A skirt's or dress's hem, whose rigid fit only turns it about its normal: hanging cloth at rest ends
+/// in a level loop, and a walk's views see only the hem's front, which the legs lift as they swing; the
+/// fit tilted the loop to follow the front and dropped the unseen back (posed, 2-2.8 cm below the truth).
+/// Level, the whole hem takes the lift. On walking captures at 60 frames, 512 px, standard, the posed hem
+/// error went 2.33 -> 2.02, 3.17 -> 2.60, 2.87 -> 2.41 and 1.75 -> 1.81 cm on the tuning seeds 3 and 5
+/// (levelling the non-rigid steps too: 1.98, 2.70, 2.45 and 1.85, CD higher on five of the six garments).
+pub fn hangs_level(curve: &Curve3d) -> bool {
+    hangs(curve.garment) && curve.name == CurveName::BottomCurve
 }
 
 /// Non-rigid stage for one curve: optimizes its per-point steps in place.
@@ -412,6 +428,8 @@ pub fn fit_nonrigid(
 mod tests {
     use super::*;
     use crate::body::{BodyModel, SkinningField, skinning};
+    use crate::garment::GarmentType;
+    use nalgebra::Rotation3;
     use std::sync::OnceLock;
 
     fn setup() -> &'static (BodyModel, SkinningField) {
@@ -516,5 +534,74 @@ mod tests {
             .collect();
         let expected = 12.0 * (1.0 - (std::f64::consts::TAU / 12.0).cos());
         assert!((slope_gradient(&flat).0 - expected).abs() < 1e-12);
+    }
+
+    /// A hem seen only on its front, whose front rose and tilted: a skirt's hem follows by rising
+    /// level (its rotation stays about its normal), a curve that does not hang follows the tilt.
+    #[test]
+    fn a_hanging_hem_stays_level_in_the_rigid_fit() {
+        let (body, field) = setup();
+        let shaped = body.shaped(&[]).unwrap();
+        let mut pose = [0.0f32; 72];
+        pose[0] = std::f32::consts::PI;
+        let (_, skinning, _) = body.joint_transforms(&shaped.joints, &pose, [0.0, 0.0, 3.0]);
+        let camera = Camera::identity(500.0, 500.0, 256.0, 256.0);
+        let n = 48;
+        let hem: Vec<[f32; 3]> = (0..n)
+            .map(|i| {
+                let t = i as f32 / n as f32 * std::f32::consts::TAU;
+                [0.25 * t.cos(), -0.45, 0.2 * t.sin()]
+            })
+            .collect();
+        let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), -0.2);
+        let project = |p: [f64; 3]| {
+            let xw = skinning.apply(&field.weights_at(p.map(|x| x as f32)), p.map(|x| x as f32));
+            let ([u, v], _) = camera.project_with_depth(xw);
+            [u as f64, v as f64]
+        };
+        let front: Vec<bool> = hem.iter().map(|p| p[2] > 0.05).collect();
+        let targets: Vec<[f64; 2]> = hem
+            .iter()
+            .zip(&front)
+            .filter(|(_, f)| **f)
+            .map(|(p, _)| {
+                let q = tilt * Vector3::new(p[0] as f64, p[1] as f64 + 0.45, p[2] as f64);
+                project([q.x, q.y - 0.45 + 0.03, q.z])
+            })
+            .collect();
+        let keyframes = [Keyframe {
+            frame: 0,
+            skinning,
+            observations: vec![Some(CurveObservation {
+                targets,
+                visible: front,
+            })],
+        }];
+        let fit = |garment, name| {
+            let curve = Curve3d::from_loop(garment, name, &hem, n);
+            let (rigid, losses) = fit_rigid(
+                &curve,
+                0,
+                &keyframes,
+                field,
+                &camera,
+                &FitOptions::default(),
+                &|| false,
+            );
+            let mut moved = curve.clone();
+            moved.apply_rigid(&rigid);
+            (rigid, losses, moved)
+        };
+        let (rigid, losses, moved) = fit(GarmentType::Skirt, CurveName::BottomCurve);
+        let [rx, _, rz] = rigid.rotation;
+        assert!(rx.hypot(rz) < 1e-9, "tilted by {rx} {rz}");
+        assert!(
+            moved.centroid()[1] > -0.45 + 0.02,
+            "rose to {}",
+            moved.centroid()[1]
+        );
+        assert!(losses.reprojection_px < 6.0, "{}", losses.reprojection_px);
+        let (rigid, _, _) = fit(GarmentType::Skirt, CurveName::UpperBottom);
+        assert!(rigid.rotation[0] < -0.05, "{:?}", rigid.rotation);
     }
 }

@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::fit::{CurveObservation, FitLosses, FitOptions, Keyframe, fit_nonrigid, fit_rigid};
+use super::fit::{CurveObservation, FitLosses, FitOptions, Keyframe, fit_nonrigid, fit_rigid, hangs_level};
 use super::model::{CURVE_POINTS, Curve3d, resample_closed};
 use crate::body::{BodyModel, ShapedBody, SkinningField, WeightSource};
 use crate::camera::Camera;
@@ -376,7 +376,7 @@ fn surface_samples(t: &Template) -> PointGrid {
 /// rest, hanging cloth falls plumb below the hips. The fits see only the posed hem, which swings in
 /// motion and is poorly placed in depth by one view at a time; its length and outline they may change.
 fn plumb_hem(curve: &mut Curve3d, initial: &Curve3d) {
-    if !(hangs(curve.garment) && curve.name == CurveName::BottomCurve) {
+    if !hangs_level(curve) {
         return;
     }
     let (now, then) = (curve.centroid(), initial.centroid());
