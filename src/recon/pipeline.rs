@@ -231,8 +231,9 @@ fn outfit(
         options.garments.clone()
     };
     check_outfit(&garments)?;
-    // The stages' results depend on the garments' order (a top and pants rotating, seed 3, noise 1: with
-    // the pants listed first the curve stage held other curves), so they always get upper before bottom.
+    // The curve stage's mask check settles one garment at a time against the others as they stand, and
+    // the top occludes the pants' waist: its order changes the result (a top and pants rotating, seed 3,
+    // noise 1, held other curves with the pants listed first). The occluder goes first, always.
     garments.sort_by_key(|g| (g.is_bottom(), *g));
     if capture.body.model != BodyModelId::OpenBodyV1 && body.name.contains("embedded") {
         progress.report(ProgressEvent::Warning {
