@@ -306,6 +306,7 @@ pub fn fit_rigid(
     let lr = [0.005, 0.002, 0.002, 0.002, 0.004, 0.004, 0.004];
     let mut adam = Adam::new(7);
     let mut best = (f64::INFINITY, Rigid::default(), FitLosses::default());
+    let level = hangs_level(curve);
     for _ in 0..options.rigid_steps {
         if cancelled() {
             break;
@@ -343,7 +344,7 @@ pub fn fit_rigid(
         }
         adam.step(&mut params, &grad, &lr);
         params[0] = params[0].clamp(0.5, 2.0);
-        if hangs_level(curve) {
+        if level {
             let n = v3(curve.normal);
             let about_normal = n * v3([params[1], params[2], params[3]]).dot(&n);
             params[1..4].copy_from_slice(&[about_normal.x, about_normal.y, about_normal.z]);

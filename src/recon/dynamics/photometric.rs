@@ -1,7 +1,7 @@
 //! The photometric term of the dynamics loop (REC-MV's surface rendering, with a closed-form appearance
 //! in place of its colour network): each garment vertex has one albedo, lit in every frame by
-//! second-order spherical harmonics of its posed normal whose coefficients vary linearly across space,
-//! and its colour residual against the frame pulls it along the image's gradient.
+//! second-order spherical harmonics of its posed normal (one lighting for the whole scene), and its
+//! colour residual against the frame pulls it along the image's gradient.
 //!
 //! Albedos (a running mean of what the frames show) and the lighting (least squares over recent samples)
 //! are re-estimated as the loop runs; only the sampling position carries a gradient, not the normal.

@@ -152,13 +152,13 @@ pub fn body_targets(
 pub fn working_images(capture: &Capture, frames: &[usize], working_side: usize) -> Vec<Vec<[f32; 3]>> {
     let f = factor(capture.image_size, working_side);
     let width = capture.image_size[0] as usize;
+    let (w, h) = (width / f, capture.image_size[1] as usize / f);
+    let scale = 1.0 / (255.0 * (f * f) as f32);
     frames
         .iter()
         .filter_map(|&k| capture.frames.get(k))
         .map(|frame| {
-            let (w, h) = (width / f, capture.image_size[1] as usize / f);
             let rgb = frame.image.as_raw();
-            let scale = 1.0 / (255.0 * (f * f) as f32);
             (0..w * h)
                 .into_par_iter()
                 .map(|i| {
