@@ -8,14 +8,16 @@
 # and the job on the worker, its events reaching the API by LISTEN/NOTIFY.
 # Needs: wrk (apt-get install -y wrk), curl, python3, psql for postgres. Loopback only; bounded in time.
 # Usage: scripts/load-test.sh   (env: STORES="sqlite postgres" PG_URL=postgres://postgres@127.0.0.1:5432/test
-#        PRESET=high FRAMES=1500 DURATION=20s CONNECTIONS=32 SUBSCRIBERS=100 BIN=target/release/recmv)
+#        PRESET=standard FRAMES=300 DURATION=20s CONNECTIONS=32 SUBSCRIBERS=100 BIN=target/release/recmv)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 STORES=${STORES:-sqlite postgres}
 PG_URL=${PG_URL:-postgres://postgres@127.0.0.1:5432/test}
-PRESET=${PRESET:-high}
-FRAMES=${FRAMES:-1500}
+# A `standard` job on 300 frames lasts about 5 minutes at 1 thread under the load (release binary): long
+# enough to outlast wrk, short enough for every subscriber's stream to reach the terminal event.
+PRESET=${PRESET:-standard}
+FRAMES=${FRAMES:-300}
 DURATION=${DURATION:-20s}
 CONNECTIONS=${CONNECTIONS:-32}
 SUBSCRIBERS=${SUBSCRIBERS:-100}
@@ -46,16 +48,7 @@ trap cleanup EXIT
 # A synthetic capture of FRAMES frames of 64x64 (the truth in gt/ left out): one the upload's capture check
 # accepts, as a hand-drawn patch of clothes no longer is.
 "$BIN" synth --out "$WORK/synth" --frames "$FRAMES" --size 64 --garments long_sleeve_upper,long_pants > /dev/null
-python3 - "$WORK/synth" "$WORK/capture.zip" <<'PY'
-import os, sys, zipfile
-src, out = sys.argv[1], sys.argv[2]
-with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
-    for root, _, files in os.walk(src):
-        for f in files:
-            rel = os.path.relpath(os.path.join(root, f), src)
-            if not rel.startswith("gt" + os.sep):
-                z.write(os.path.join(root, f), rel)
-PY
+python3 scripts/lib/zip-capture.py "$WORK/synth" "$WORK/capture.zip"
 
 # Starts `recmv serve ARGS...` with its output in $WORK/NAME.*; sets STARTED to the address it listens on.
 # Not in a $(...) subshell, so that SERVER_PIDS keeps the process for the cleanup.
