@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Fidelity table on synthetic captures: for each outfit, motion and noise level, synthesize a capture,
 # reconstruct it and evaluate it against the truth. Usage: scripts/fidelity-table.sh [OUT_DIR] [FRAMES]
-# RECMV_RECONSTRUCT_FLAGS=--no-curves gives the template baseline with the same skinning.
+# RECMV_RECONSTRUCT_FLAGS=--no-curves gives the template baseline with the same skinning; SEED (default 7, the
+# issues' table) picks the captures, so that results are measured on seeds nothing was tuned on.
 set -euo pipefail
 out=${1:-target/fidelity}
 frames=${2:-60}
 bin=${RECMV_BIN:-target/release/recmv}
+seed=${SEED:-7}
 mkdir -p "$out"
 # IoU_gt is the truth's own IoU against the same (noisy) labels: what a perfect result would score.
 printf '%-36s %-7s %-5s %-20s %8s %8s %8s %8s %8s\n' outfit motion noise garment CD_cm CCVdiff accel IoU IoU_gt
@@ -13,7 +15,7 @@ for outfit in long_sleeve_upper,long_pants dress short_sleeve_upper,skirt; do
   for motion in rotate walk; do
     for noise in 0 1; do
       dir="$out/${outfit//,/+}-$motion-n$noise"
-      "$bin" synth --out "$dir/capture" --garments "$outfit" --motion "$motion" --noise "$noise" --frames "$frames" --seed 7 >/dev/null
+      "$bin" synth --out "$dir/capture" --garments "$outfit" --motion "$motion" --noise "$noise" --frames "$frames" --seed "$seed" >/dev/null
       # A result folder holds stage checkpoints that a rerun would resume from: start afresh.
       rm -rf "$dir/result"
       # shellcheck disable=SC2086
