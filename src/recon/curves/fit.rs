@@ -442,6 +442,27 @@ mod tests {
         })
     }
 
+    /// The body turned to face a camera 3 m away, with `pose_tweaks` (joint axis-angle entries) on top.
+    fn turned_view(pose_tweaks: &[(usize, f32)]) -> (SkinningTransforms, Camera) {
+        let (body, _) = setup();
+        let shaped = body.shaped(&[]).unwrap();
+        let mut pose = [0.0f32; 72];
+        pose[0] = std::f32::consts::PI;
+        for &(i, v) in pose_tweaks {
+            pose[i] = v;
+        }
+        let (_, skinning, _) = body.joint_transforms(&shaped.joints, &pose, [0.0, 0.0, 3.0]);
+        (skinning, Camera::identity(500.0, 500.0, 256.0, 256.0))
+    }
+
+    /// Where a canonical point, skinned by the field, lands in the camera's image.
+    fn image_point(skinning: &SkinningTransforms, camera: &Camera, p: [f64; 3]) -> [f64; 2] {
+        let (_, field) = setup();
+        let p = p.map(|x| x as f32);
+        let ([u, v], _) = camera.project_with_depth(skinning.apply(&field.weights_at(p), p));
+        [u as f64, v as f64]
+    }
+
     fn ring(n: usize) -> Vec<[f64; 3]> {
         (0..n)
             .map(|i| {
@@ -457,21 +478,15 @@ mod tests {
 
     #[test]
     fn projection_gradient_matches_finite_differences() {
-        let (body, field) = setup();
-        let shaped = body.shaped(&[]).unwrap();
-        let mut pose = [0.0f32; 72];
-        pose[0] = std::f32::consts::PI;
-        pose[4] = 0.4;
-        let (_, skinning, _) = body.joint_transforms(&shaped.joints, &pose, [0.0, 0.0, 3.0]);
-        let camera = Camera::identity(500.0, 500.0, 256.0, 256.0);
+        let (_, field) = setup();
+        let (skinning, camera) = turned_view(&[(4, 0.4)]);
         let pts = ring(24);
         // Targets: the ring's own projection moved a few pixels, so nearest neighbours are unambiguous.
         let targets: Vec<[f64; 2]> = pts
             .iter()
-            .map(|p| {
-                let xw = skinning.apply(&field.weights_at(p.map(|x| x as f32)), p.map(|x| x as f32));
-                let ([u, v], _) = camera.project_with_depth(xw);
-                [u as f64 + 6.0, v as f64 - 4.0]
+            .map(|&p| {
+                let [u, v] = image_point(&skinning, &camera, p);
+                [u + 6.0, v - 4.0]
             })
             .collect();
         let kf = Keyframe {
@@ -541,12 +556,8 @@ mod tests {
     /// level (its rotation stays about its normal), a curve that does not hang follows the tilt.
     #[test]
     fn a_hanging_hem_stays_level_in_the_rigid_fit() {
-        let (body, field) = setup();
-        let shaped = body.shaped(&[]).unwrap();
-        let mut pose = [0.0f32; 72];
-        pose[0] = std::f32::consts::PI;
-        let (_, skinning, _) = body.joint_transforms(&shaped.joints, &pose, [0.0, 0.0, 3.0]);
-        let camera = Camera::identity(500.0, 500.0, 256.0, 256.0);
+        let (_, field) = setup();
+        let (skinning, camera) = turned_view(&[]);
         let n = 48;
         let hem: Vec<[f32; 3]> = (0..n)
             .map(|i| {
@@ -555,11 +566,6 @@ mod tests {
             })
             .collect();
         let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), -0.2);
-        let project = |p: [f64; 3]| {
-            let xw = skinning.apply(&field.weights_at(p.map(|x| x as f32)), p.map(|x| x as f32));
-            let ([u, v], _) = camera.project_with_depth(xw);
-            [u as f64, v as f64]
-        };
         let front: Vec<bool> = hem.iter().map(|p| p[2] > 0.05).collect();
         let targets: Vec<[f64; 2]> = hem
             .iter()
@@ -567,7 +573,7 @@ mod tests {
             .filter(|(_, f)| **f)
             .map(|(p, _)| {
                 let q = tilt * Vector3::new(p[0] as f64, p[1] as f64 + 0.45, p[2] as f64);
-                project([q.x, q.y - 0.45 + 0.03, q.z])
+                image_point(&skinning, &camera, [q.x, q.y - 0.45 + 0.03, q.z])
             })
             .collect();
         let keyframes = [Keyframe {
